@@ -1,0 +1,590 @@
+"""Fitting superquadrics to point clouds: batched, bounded, robust Levenberg-Marquardt.
+
+The pure core is :func:`fit_points` (one padded cloud, jit/vmap friendly); the host
+wrappers :func:`fit_superquadric` and :func:`fit_superquadrics` downsample, pad and
+batch many clouds of different sizes into one compiled call.
+
+Per cloud (METHOD.md 2): the cloud is centred and rotated into its PCA frame and
+scaled to unit half-extent; four sub-fits run (plain, tapered, bent superellipsoid
+and superparaboloid), each from several axis assignments of the PCA frame, on the
+Solina-Bajcsy cost ``sqrt(a1 a2 a3) (F^e1 - 1)`` (a Sampson distance for the
+superparaboloid, whose ``F`` vanishes on its surface) with Cauchy reweighting
+against outliers. The candidate of each sub-fit and then the sub-fit are chosen by
+the symmetric nearest-neighbour distance ``D(P, S) + D(S, P)`` between the cloud
+and a surface sample of the same size, which is returned as the fit score (m).
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from functools import partial
+from typing import NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._deform import unbend, untaper
+from ._lm import lm_minimise
+from ._rotation import matrix_to_euler_zyz, rotvec_to_matrix
+from ._sampling import sample_surface
+from ._superquadric import SUPERELLIPSOID, SUPERPARABOLOID, Superquadric, inside_outside_canonical
+
+__all__ = [
+    "SUBFITS",
+    "FitConfig",
+    "FitResult",
+    "fit_points",
+    "fit_superquadric",
+    "fit_superquadrics",
+    "prepare_clouds",
+    "symmetric_distance",
+]
+
+#: Names of the four sub-fits, in the order of ``FitResult.sub_scores``.
+SUBFITS = ("plain", "tapered", "bent", "paraboloid")
+#: A more complex sub-fit is chosen only if its score beats a simpler one's by more than this fraction.
+SIMPLER_WITHIN = 0.01
+
+# parameter layout of the solver (normalised PCA frame)
+_LOGA, _E, _W, _T, _K, _B = slice(0, 3), slice(3, 5), slice(5, 8), slice(8, 11), slice(11, 13), 13
+_NPAR = 14
+
+
+class FitConfig(NamedTuple):
+    """Static fitting settings (hashable; changing one recompiles).
+
+    n_points: clouds are downsampled to this many points (paper: 1000).
+    n_lm_points: points used inside the LM iterations (a random subset).
+    n_coarse_points, n_coarse_stages: the coarse stage that picks the axis assignment
+      (least squares, then robust), compared by a trimmed mean of squared residuals.
+    n_stages, n_inner: LM stages (of ``n_inner`` iterations) of the fine stage (robust).
+    n_refine_stages: LM stages of the tapered and bent sub-fits, started from the plain fit.
+    robust: Cauchy reweighting against outliers.
+    cost: ``"solina"`` (the paper's Solina-Bajcsy cost, default) or ``"radial"``
+      (radial Euclidean distance) for the superellipsoid sub-fits.
+    extent: how scales are capped by the data (see :func:`_limit_extent`): ``"span"``
+      (default, the paper's bounding-box bound) or ``"radius"`` (for partial views).
+      On ToolWeb segments the defaults gave the lowest fit scores; on partial views
+      of whole shapes ``cost="radial", extent="radius"`` succeeds about twice as often
+      (benchmarks/fit_accuracy.py).
+    subfits: which of :data:`SUBFITS` to run and choose from (the others are skipped
+      and reported with score inf); the plain fit always runs, as the others start from it.
+    dtype: solver precision of the host wrappers. float32 measured as accurate as
+      float64 on the synthetic benchmark (clouds are centred and scaled to unit size
+      first) and 2-2.5x faster; :func:`fit_points` itself runs in its input's dtype.
+    """
+
+    n_points: int = 1000
+    n_lm_points: int = 300
+    n_coarse_points: int = 100
+    n_coarse_stages: int = 2
+    n_stages: int = 3
+    n_inner: int = 8
+    n_refine_stages: int = 3
+    robust: bool = True
+    cost: str = "solina"
+    extent: str = "span"
+    subfits: tuple[str, ...] = SUBFITS
+    dtype: str = "float32"
+
+
+class FitResult(NamedTuple):
+    """Result of fitting one cloud (a batch adds a leading axis to every field)."""
+
+    sq: Superquadric  # the selected fit, cloud frame
+    fit_score: jax.Array  # () D(P,S) + D(S,P) in metres (lower is better)
+    sub_sqs: Superquadric  # (4,) the best fit of each sub-fit (order of SUBFITS)
+    sub_scores: jax.Array  # (4,) their scores (m)
+    subfit: jax.Array  # () index into SUBFITS of the selected one
+    n_points: jax.Array  # () points of the cloud used
+
+
+# ----------------------------------------------------------------------------- geometry
+
+_PERMS = np.array(
+    [
+        [[0, 0, 1], [1, 0, 0], [0, 1, 0]],  # local z -> PCA axis 0 (the longest)
+        [[0, 1, 0], [0, 0, 1], [1, 0, 0]],  # local z -> PCA axis 1
+        [[1, 0, 0], [0, 1, 0], [0, 0, 1]],  # local z -> PCA axis 2 (the shortest)
+    ],
+    dtype=np.float64,
+)  # columns: where local x, y, z go
+_FLIP = np.diag([1.0, -1.0, -1.0])  # local z -> -z (rotation by pi about local x)
+
+
+def _local_points(x: jax.Array, R0: jax.Array, q: jax.Array) -> jax.Array:
+    """Normalised PCA-frame points ``q`` ``(M, 3)`` -> SQ-local frame for parameters ``x``."""
+    R = R0 @ rotvec_to_matrix(x[_W])
+    return (q - x[_T]) @ R
+
+
+def _unpack(x: jax.Array):
+    return jnp.exp(x[_LOGA]), x[_E], x[_K], x[_B]
+
+
+def _ellipsoid_residuals(
+    x: jax.Array, R0: jax.Array, q: jax.Array, variant: str = "bent_tapered", cost: str = "radial"
+) -> jax.Array:
+    """Per-point residuals of a superellipsoid fit (``variant`` and ``cost`` are static).
+
+    ``cost="solina"``: the Solina-Bajcsy residual ``sqrt(a1 a2 a3) (F^e1 - 1)`` (the
+    paper's). ``cost="radial"``: the radial Euclidean distance ``|p| (1 - F^(-e1/2))``
+    from the point to the surface along the ray through the centre (Jaklic et al.
+    2000, ch. 4), in the canonical frame. The Solina-Bajcsy residual shrinks for
+    every point as ``e1 -> 0``, so under outliers it drives fits to boxes; the
+    radial distance does not. ``variant`` skips unused deformations.
+    """
+    a, e, tp, kap = _unpack(x)
+    p = _local_points(x, R0, q)
+
+    def one(pt):
+        if variant in ("bent", "bent_tapered"):
+            pt = unbend(pt, kap)
+        if variant in ("tapered", "bent_tapered"):
+            pt = untaper(pt, tp, a[2])
+        logF = jnp.log(inside_outside_canonical(pt, a, e, SUPERELLIPSOID))
+        if cost == "solina":
+            return jnp.exp(e[0] * logF) - 1.0
+
+        return jnp.sqrt(jnp.sum(pt * pt) + 1e-12) * (1.0 - jnp.exp(-0.5 * e[0] * logF))
+
+    r = jax.vmap(one)(p)
+    return jnp.sqrt(a[0] * a[1] * a[2]) * r if cost == "solina" else r
+
+
+def _paraboloid_residuals(x: jax.Array, R0: jax.Array, q: jax.Array) -> jax.Array:
+    a, e, _, _ = _unpack(x)
+    p = _local_points(x, R0, q)
+
+    def one(pt):
+        F, g = jax.value_and_grad(lambda v: inside_outside_canonical(v, a, e, SUPERPARABOLOID))(pt)
+        sampson = F / jnp.sqrt(jnp.sum(g * g) + 1e-12)
+        above_rim = jnp.maximum(pt[2] - a[2], 0.0)
+        return sampson + above_rim
+
+    return jax.vmap(one)(p)
+
+
+def _truncate_rim(x: jax.Array, R0: jax.Array, q: jax.Array, w: jax.Array) -> jax.Array:
+    """Move a superparaboloid's rim to the highest data point without changing its surface.
+
+    ``(x/a1)^(2/e1) = z/a3`` is invariant under ``a3 -> s a3, a1,a2 -> s^(e1/2) a1,a2``.
+    """
+    a, e, _, _ = _unpack(x)
+    z = _local_points(x, R0, q)[:, 2]
+    zmax = jnp.max(jnp.where(w > 0, z, -jnp.inf))
+    s = jnp.clip(zmax / a[2], 1e-3, 1e3)
+    la = x[_LOGA] + jnp.log(s) * jnp.array([e[0] / 2, e[0] / 2, 1.0])
+    return x.at[_LOGA].set(la)
+
+
+# ----------------------------------------------------------------------------- scoring
+
+
+def _nn_distances(P: jax.Array, mask: jax.Array, S: jax.Array) -> tuple[jax.Array, jax.Array]:
+    d2 = jnp.sum(P * P, 1)[:, None] + jnp.sum(S * S, 1)[None, :] - 2.0 * P @ S.T
+    d2 = jnp.maximum(d2, 0.0)
+    p_to_s = jnp.sqrt(jnp.min(d2, axis=1))
+    s_to_p = jnp.sqrt(jnp.min(jnp.where(mask[:, None] > 0, d2, jnp.inf), axis=0))
+    return p_to_s, s_to_p
+
+
+def symmetric_distance(P: jax.Array, mask: jax.Array, S: jax.Array) -> jax.Array:
+    """``D(P, S) + D(S, P)``: the mean nearest-neighbour distances both ways (units of P).
+
+    Args:
+      P: ``(N, 3)`` cloud; ``mask`` ``(N,)`` marks its valid points.
+      S: ``(K, 3)`` surface sample.
+    """
+    p_to_s, s_to_p = _nn_distances(P, mask, S)
+    n = jnp.maximum(jnp.sum(mask > 0), 1)
+    return jnp.sum(jnp.where(mask > 0, p_to_s, 0.0)) / n + jnp.mean(s_to_p)
+
+
+def _scores(P: jax.Array, mask: jax.Array, inliers: jax.Array, S: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """:func:`symmetric_distance` on all valid points and on the ``inliers`` only (one distance matrix)."""
+    d2 = jnp.maximum(jnp.sum(P * P, 1)[:, None] + jnp.sum(S * S, 1)[None, :] - 2.0 * P @ S.T, 0.0)
+    p_to_s = jnp.sqrt(jnp.min(d2, axis=1))
+
+    def one(w):
+        s_to_p = jnp.sqrt(jnp.min(jnp.where(w[:, None] > 0, d2, jnp.inf), axis=0))
+        return jnp.sum(jnp.where(w > 0, p_to_s, 0.0)) / jnp.maximum(jnp.sum(w > 0), 1) + jnp.mean(s_to_p)
+
+    return one(mask), one(inliers)
+
+
+def _rim_side(q: jax.Array, w: jax.Array, k: jax.Array) -> jax.Array:
+    """+1 if the cloud is wider (mean squared distance from axis ``k``) on its + side."""
+    lateral = jnp.sum(q * q, 1) - q[:, k] ** 2
+    up = (q[:, k] > 0) & (w > 0)
+    down = (q[:, k] <= 0) & (w > 0)
+    mean = lambda sel: jnp.sum(jnp.where(sel, lateral, 0.0)) / jnp.maximum(jnp.sum(sel), 1)  # noqa: E731
+    return jnp.sign(mean(up) - mean(down) + 1e-12)
+
+
+def _trimmed_cost(r: jax.Array, w: jax.Array, keep: float = 0.7) -> jax.Array:
+    """Mean of the smallest ``keep`` fraction of squared residuals (comparable across starts)."""
+    n = jnp.sum(w > 0)
+    k = jnp.maximum(jnp.floor(keep * n).astype(jnp.int32), 1)
+    srt = jnp.sort(jnp.where(w > 0, r * r, jnp.inf))
+    return jnp.sum(jnp.where(jnp.arange(r.shape[0]) < k, srt, 0.0)) / k
+
+
+# ----------------------------------------------------------------------------- the fit
+
+
+def _to_sq(x, R0, kind, V, mu, L) -> Superquadric:
+    """Solver parameters (normalised PCA frame) -> a Superquadric in the cloud frame."""
+    a, e, tp, kap = _unpack(x)
+    R = V @ R0 @ rotvec_to_matrix(x[_W])
+    kap_m = kap / L
+    bent = jnp.abs(kap) > 1e-6
+    return Superquadric(
+        scale=a * L,
+        shape=e,
+        euler_zyz=matrix_to_euler_zyz(R),
+        centre=mu + V @ (x[_T] * L),
+        taper=jnp.where(kind == SUPERPARABOLOID, 0.0, tp),
+        bend=jnp.where(bent & (kind != SUPERPARABOLOID), 1.0 / jnp.where(bent, kap_m, 1.0), 0.0),
+        kind=jnp.asarray(kind, jnp.int32),
+    )
+
+
+def _sparse_point_filter(points: jax.Array, mask: jax.Array, factor: float = 3.0) -> jax.Array:
+    """Mask of points whose nearest neighbour is closer than ``factor`` x the median
+    nearest-neighbour distance: drops isolated outliers and keeps the surface points
+    of a reasonably sampled cloud (a cheap statistical outlier filter, once per cloud)."""
+    d2 = jnp.sum(points * points, 1)[:, None] + jnp.sum(points * points, 1)[None, :] - 2.0 * points @ points.T
+    n = points.shape[0]
+    d2 = jnp.where((mask[None, :] > 0) & ~jnp.eye(n, dtype=bool), d2, jnp.inf)
+    nn = jnp.sqrt(jnp.maximum(jnp.min(d2, axis=1), 0.0))
+    valid = mask > 0
+    med = _masked_quantile(nn, valid, 0.5)
+    return (valid & (nn <= factor * med)).astype(points.dtype)
+
+
+def _masked_quantile(v: jax.Array, valid: jax.Array, q: float) -> jax.Array:
+    s = jnp.sort(jnp.where(valid, v, jnp.inf))
+    n = jnp.sum(valid)
+    return s[jnp.clip(jnp.round(q * (n - 1)).astype(jnp.int32), 0, v.shape[0] - 1)]
+
+
+def _pca_frame(points: jax.Array, mask: jax.Array):
+    w = mask.astype(points.dtype)
+    n = jnp.maximum(jnp.sum(w), 1.0)
+    mu = jnp.sum(points * w[:, None], 0) / n
+    d = (points - mu) * w[:, None]
+    C = d.T @ d / n
+    _, V = jnp.linalg.eigh(C)
+    V = V[:, ::-1]
+    V = V.at[:, 2].multiply(jnp.sign(jnp.linalg.det(V)))
+    q = (points - mu) @ V
+    valid = mask > 0
+    lo = jnp.stack([_masked_quantile(q[:, i], valid, 0.02) for i in range(3)])
+    hi = jnp.stack([_masked_quantile(q[:, i], valid, 0.98) for i in range(3)])
+    half = jnp.maximum(0.5 * (hi - lo), 1e-9)
+    L = jnp.max(half)
+    centre = 0.5 * (hi + lo)
+    # re-centre on the robust box centre so the normalised cloud sits in [-1, 1]
+    mu = mu + V @ centre
+    return mu, V, L, (q - centre) / L, half / L
+
+
+def _bounds(dtype):
+    lo = np.full(_NPAR, -np.inf)
+    hi = np.full(_NPAR, np.inf)
+    lo[_LOGA], hi[_LOGA] = np.log(0.01), np.log(3.0)
+    lo[_E], hi[_E] = 0.1, 2.0
+    lo[_W], hi[_W] = -4.0, 4.0
+    lo[_T], hi[_T] = -2.0, 2.0
+    lo[_K], hi[_K] = -1.0, 1.0
+    lo[_B], hi[_B] = -1.5, 1.5
+    return jnp.asarray(lo, dtype), jnp.asarray(hi, dtype)
+
+
+def _limit_bending(x: jax.Array) -> jax.Array:
+    """Keep the bending centre outside the cross-section: |kappa| a1 <= 0.9."""
+    amax = jnp.exp(x[0])
+    kmax = 0.9 / amax
+    return x.at[_B].set(jnp.clip(x[_B], -kmax, kmax))
+
+
+#: Scales are capped at this factor of the data's half-span along the SQ's own axes
+#: (the paper bounds them to 80-120% of the bounding box): on an open segment, such as
+#: a handle cut out of a tool, nothing else in the cost stops an axis from growing.
+EXTENT_SLACK = 1.2
+
+
+def _limit_extent(x: jax.Array, R0: jax.Array, q: jax.Array, w: jax.Array, kind: int, mode: str) -> jax.Array:
+    """Project scales onto ``a_i <= EXTENT_SLACK * extent of the points along axis i``, in the
+    SQ's canonical frame. ``mode="span"``: the extent is half the points' span (the paper's
+    bound, right for segments and seeded clouds); ``"radius"``: the largest distance from
+    the SQ's centre plane (allows an SQ twice the data's size, as a partial view needs).
+    For x and y of a superparaboloid it is always the largest distance from its axis."""
+    x = _limit_bending(x)
+    a, _, tp, kap = _unpack(x)
+    p = _local_points(x, R0, q)
+    if kind == SUPERELLIPSOID:
+        p = jax.vmap(lambda v: untaper(unbend(v, kap), tp, a[2]))(p)
+    hi = jnp.max(jnp.where(w[:, None] > 0, p, -jnp.inf), axis=0)
+    lo = jnp.min(jnp.where(w[:, None] > 0, p, jnp.inf), axis=0)
+    if kind == SUPERPARABOLOID or mode == "radius":
+        span = jnp.maximum(hi, -lo)
+    else:
+        span = 0.5 * (hi - lo)
+    cap = jnp.log(jnp.maximum(EXTENT_SLACK * span, 1e-6))
+    la = jnp.minimum(x[_LOGA], cap)
+    if kind == SUPERPARABOLOID:  # a3 is set from the data by _truncate_rim
+        la = la.at[2].set(x[_LOGA][2])
+    return x.at[_LOGA].set(la)
+
+
+_FREE = {
+    "plain": np.array([1] * 11 + [0, 0, 0], np.float64),
+    "tapered": np.array([1] * 11 + [1, 1, 0], np.float64),
+    "bent": np.array([1] * 11 + [0, 0, 1], np.float64),
+    "paraboloid": np.array([1] * 11 + [0, 0, 0], np.float64),
+}
+
+
+def _longest_axis_on_z(x: jax.Array, R0: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The same SQ with its local axes relabelled so that its largest scale is along z."""
+    R = R0 @ rotvec_to_matrix(x[_W])
+    k = jnp.argmax(x[_LOGA])
+    perms = jnp.asarray(_PERMS, x.dtype)  # _PERMS[k] sends local z to old axis k
+    order = jnp.array([[1, 2, 0], [2, 0, 1], [0, 1, 2]])[k]
+    return x.at[_LOGA].set(x[_LOGA][order]).at[_W].set(0.0), R @ perms[k]
+
+
+def _init(half, R0, kind, e_init):
+    """Initial parameters for an axis assignment ``R0``: box-sized, centred, a 'shape' start."""
+    ext = jnp.abs(R0.T) @ half  # half-extents along local x, y, z
+    x = jnp.zeros(_NPAR, half.dtype)
+    if kind == SUPERPARABOLOID:
+        # apex at the bottom of the box along local z, rim at its top
+        a = jnp.stack([ext[0], ext[1], 2.0 * ext[2]])
+        x = x.at[_T].set(-(R0[:, 2]) * ext[2])
+    else:
+        a = ext
+    x = x.at[_LOGA].set(jnp.log(jnp.maximum(a, 0.02)))
+    return x.at[_E].set(jnp.asarray(e_init, half.dtype))
+
+
+def fit_points(points: jax.Array, mask: jax.Array, key: jax.Array, config: FitConfig = FitConfig()) -> FitResult:
+    """Fit one SQ to one padded cloud (pure, jit/vmap friendly).
+
+    Args:
+      points: ``(N, 3)`` float, metres, cloud frame; rows with ``mask == 0`` are padding.
+        Points should be in random order: the LM uses the first ``config.n_lm_points``
+        valid rows (:func:`prepare_clouds` shuffles).
+      mask: ``(N,)`` 1 for valid points; at least ~20 valid points.
+      key: PRNG key (surface sampling for the scores).
+      config: static :class:`FitConfig`.
+    Returns:
+      :class:`FitResult` in the cloud frame.
+    """
+    dtype = points.dtype
+    mask = mask.astype(dtype)
+    inl = _sparse_point_filter(points, mask) if config.robust else mask
+    mu, V, L, q, half = _pca_frame(points, inl)
+    q = (points - mu) @ V / L
+    # valid rows first (stable order): the first m feed the LM, the first m0 the coarse stage
+    order = jnp.argsort(1 - inl, stable=True)
+    m = min(config.n_lm_points, points.shape[0])
+    m0 = min(config.n_coarse_points, m)
+    q_lm, w_lm = q[order[:m]], inl[order[:m]]
+    lo, hi = _bounds(dtype)
+
+    def run(x0, R0, free, resid, n_pts, n_stages, robust_from):
+        kind = SUPERPARABOLOID if resid is _paraboloid_residuals else SUPERELLIPSOID
+        qq, ww = q_lm[:n_pts], w_lm[:n_pts]
+        st = lm_minimise(
+            lambda x: resid(x, R0, qq), x0, lo, hi, jnp.asarray(free, dtype), ww,
+            n_stages=n_stages, n_inner=config.n_inner, robust=config.robust, robust_from=robust_from,
+            project=lambda x: _limit_extent(x, R0, qq, ww, kind, config.extent),
+        )
+        return st.x, _trimmed_cost(resid(st.x, R0, q_lm[:n_pts]), w_lm[:n_pts])
+
+    plain = partial(_ellipsoid_residuals, variant="plain", cost=config.cost)
+    use = {name: name in config.subfits for name in SUBFITS}
+    # coarse stage: every axis assignment, on few points; keep the best start of each kind
+    R_ell = jnp.asarray(_PERMS, dtype)
+    coarse = lambda free, resid: jax.vmap(  # noqa: E731
+        lambda x0, R0: run(x0, R0, free, resid, m0, config.n_coarse_stages, 1))
+    x_ell0 = jax.vmap(lambda R: _init(half, R, SUPERELLIPSOID, (1.0, 1.0)))(R_ell)
+    x_ell, c_ell = coarse(_FREE["plain"], plain)(x_ell0, R_ell)
+    i_ell = jnp.argmin(c_ell)
+    Re = R_ell[i_ell]
+    # fine stage: robust LM on more points; tapered and bent continue from the plain fit
+    xe, _ = run(x_ell[i_ell], Re, _FREE["plain"], plain, m, config.n_stages, 0)
+    rs = config.n_refine_stages
+    # deformations act along the local z axis: also start them from the plain fit turned so
+    # that its longest axis is z (bending always; tapering from both, keeping the better)
+    xl, Rl = _longest_axis_on_z(xe, Re)
+    xt = xb = xe
+    Rt = Rb = Re
+    if use["tapered"]:
+        tap = partial(_ellipsoid_residuals, variant="tapered", cost=config.cost)
+        xt0, ct0 = run(xe, Re, _FREE["tapered"], tap, m, rs, 0)
+        xt1, ct1 = run(xl, Rl, _FREE["tapered"], tap, m, rs, 0)
+        pick = ct1 < ct0
+        xt, Rt = jnp.where(pick, xt1, xt0), jnp.where(pick, Rl, Re)
+    if use["bent"]:
+        xb, _ = run(xl, Rl, _FREE["bent"], partial(_ellipsoid_residuals, variant="bent", cost=config.cost), m, rs, 0)
+        Rb = Rl
+    xp, Rp = xe, Re
+    if use["paraboloid"]:
+        # one start per axis, opening towards the side where the cloud is wider (the rim)
+        R_par = jax.vmap(lambda R, k: jnp.where(_rim_side(q_lm, w_lm, k) > 0, R, R @ jnp.asarray(_FLIP, dtype)))(
+            R_ell, jnp.array([0, 1, 2]))
+        x_par0 = jax.vmap(lambda R: _init(half, R, SUPERPARABOLOID, (1.0, 1.0)))(R_par)
+        x_par, c_par = coarse(_FREE["paraboloid"], _paraboloid_residuals)(x_par0, R_par)
+        i_par = jnp.argmin(c_par)
+        Rp = R_par[i_par]
+        xp, _ = run(x_par[i_par], Rp, _FREE["paraboloid"], _paraboloid_residuals, m, config.n_stages, 0)
+        xp = _truncate_rim(xp, Rp, q_lm, w_lm)
+
+    xs = jnp.stack([xe, xt, xb, xp])
+    Rs = jnp.stack([Re, Rt, Rb, Rp])
+    kinds = jnp.array([SUPERELLIPSOID] * 3 + [SUPERPARABOLOID if use["paraboloid"] else SUPERELLIPSOID], jnp.int32)
+    sqs = jax.vmap(lambda x, R, k: _to_sq(x, R, k, V, mu, L))(xs, Rs, kinds)
+    # scores: the paper's D(P,S) + D(S,P) with S as large as the cloud's size limit
+    keys = jax.random.split(key, 4)
+
+    # lax.map, not vmap: a batched (4, N, N) distance tensor is several times slower on CPU
+    def both(a):
+        S = sample_surface(a[0], a[1], config.n_points).points
+        return _scores(points, mask, inl, S)
+
+    scores, inlier_scores = jax.lax.map(both, (sqs, keys))
+    # choose by the score on the filtered points (robust to isolated outliers), report the paper's
+    allowed = jnp.array([use[name] for name in SUBFITS])
+    cand = jnp.where(allowed, inlier_scores, jnp.inf)
+    # the simplest sub-fit (order of SUBFITS) within SIMPLER_WITHIN of the best: smaller
+    # differences are sampling noise of the score, not a better shape
+    best = jnp.argmax(cand <= (1.0 + SIMPLER_WITHIN) * jnp.min(cand))
+    scores = jnp.where(allowed, scores, jnp.inf)
+    sq = jax.tree.map(lambda v: v[best], sqs)
+    return FitResult(sq, scores[best], sqs, scores, best, jnp.sum(mask).astype(jnp.int32))
+
+
+# ----------------------------------------------------------------------------- host wrappers
+
+
+def prepare_clouds(clouds: Sequence[np.ndarray], n_points: int = 1000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Downsample (random subset) and shuffle clouds, pad them to ``(B, n_points, 3)``.
+
+    Returns ``(points (B, n, 3) float64, mask (B, n) float64)``; padded rows repeat
+    the cloud's first point and have mask 0.
+    """
+    rng = np.random.default_rng(seed)
+    B = len(clouds)
+    P = np.zeros((B, n_points, 3))
+    M = np.zeros((B, n_points))
+    for b, c in enumerate(clouds):
+        c = np.asarray(c, np.float64)
+        if c.ndim != 2 or c.shape[1] != 3 or len(c) == 0:
+            raise ValueError(f"cloud {b}: expected a non-empty (N, 3) array, got shape {c.shape}")
+        idx = rng.permutation(len(c))[:n_points]
+        k = len(idx)
+        P[b, :k] = c[idx]
+        P[b, k:] = c[idx[0]]
+        M[b, :k] = 1.0
+    return P, M
+
+
+@partial(jax.jit, static_argnames=("config",))
+def _fit_batch(points: jax.Array, mask: jax.Array, keys: jax.Array, config: FitConfig) -> FitResult:
+    """Fit ``(B, N, 3)`` padded clouds (``keys`` ``(B,)``) one after another in one compiled call.
+
+    ``lax.map`` rather than ``vmap``: on CPU the batched distance matrices of a vmap
+    cost more than the vectorisation gains (measured); the host wrapper runs one such
+    call per core instead.
+    """
+    return jax.lax.map(lambda a: fit_points(a[0], a[1], a[2], config), (points, mask, keys))
+
+
+def _workers() -> int:
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+
+
+#: Block sizes (clouds per compiled call): a few fixed ones, so any batch size reuses
+#: at most three compilations.
+BLOCK_SIZES = (1, 8, 32)
+
+
+def fit_superquadrics(
+    clouds: Sequence[np.ndarray],
+    key: jax.Array | int = 0,
+    config: FitConfig = FitConfig(),
+    *,
+    workers: int | None = None,
+    progress: bool = False,
+    min_points: int = 20,
+) -> FitResult:
+    """Fit one SQ to each of many clouds (a list of ``(N_i, 3)`` arrays, metres).
+
+    Clouds are validated, downsampled to ``config.n_points`` (random subset), padded
+    with a mask and fitted in blocks by one jit-compiled computation per block size
+    (:data:`BLOCK_SIZES`; the last block is padded), ``workers`` blocks at a time on
+    separate cores (default: all). Cloud ``i`` gets the key ``fold_in(key, i)``, so
+    results do not depend on the batch layout or the number of cores. The solver runs
+    in ``config.dtype``; results are float64.
+
+    Returns:
+      A batched :class:`FitResult` (leading axis = clouds, in input order).
+    Raises:
+      CloudError: a cloud is empty, too small, non-finite or degenerate.
+    """
+    from ._io import validate_points
+    from ._progress import progress_bar
+
+    if len(clouds) == 0:
+        raise ValueError("fit_superquadrics: no clouds given")
+    clouds = [validate_points(np.asarray(c), min_points=min_points, path=f"cloud {i}") for i, c in enumerate(clouds)]
+    if isinstance(key, int):
+        key = jax.random.key(key)
+    B = len(clouds)
+    # downsampling seed per cloud, from its own key: independent of the batch layout
+    ckeys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(B))
+    seeds = np.asarray(jax.vmap(lambda k: jax.random.randint(k, (), 0, 2**31 - 1))(ckeys))
+    PM = [prepare_clouds([c], config.n_points, int(sd)) for c, sd in zip(clouds, seeds)]
+    P = np.concatenate([p for p, _ in PM])
+    M = np.concatenate([m for _, m in PM])
+    workers = workers or _workers()
+    per_worker = -(-B // workers)
+    block = max([b for b in BLOCK_SIZES if b <= per_worker] or [1])
+    n_blocks = -(-B // block)
+    pad = n_blocks * block - B
+    P = np.concatenate([P, np.repeat(P[:1], pad, 0)])
+    M = np.concatenate([M, np.repeat(M[:1], pad, 0)])
+    ckeys = jnp.concatenate([ckeys, jnp.repeat(ckeys[:1], pad, 0)])
+    dt = jnp.dtype(config.dtype)
+
+    def run(i):
+        sl = slice(i * block, (i + 1) * block)
+        return jax.block_until_ready(_fit_batch(jnp.asarray(P[sl], dt), jnp.asarray(M[sl], dt), ckeys[sl], config))
+
+    outs = []
+    with ThreadPoolExecutor(workers) as ex:
+        bar = progress_bar(ex.map(run, range(n_blocks)), total=B, enabled=progress, desc="fitting", unit="cloud",
+                           step=block)
+        outs = list(bar)
+    res = jax.tree.map(lambda *v: jnp.concatenate(v)[:B], *outs)
+    return jax.tree.map(lambda v: v.astype(jnp.float64) if jnp.issubdtype(v.dtype, jnp.floating) else v, res)
+
+
+def fit_superquadric(points: np.ndarray, key: jax.Array | int = 0, config: FitConfig = FitConfig()) -> FitResult:
+    """Fit one SQ to one cloud ``points`` ``(N, 3)`` (metres). See :func:`fit_superquadrics`.
+
+    >>> import numpy as np, ptool_jax as pt
+    >>> sq = pt.Superquadric.create(scale=[0.02, 0.02, 0.1], shape=[0.3, 1.0])
+    >>> cloud = pt.sample_surface(sq, pt.random_key(0), 1000).points
+    >>> fit = pt.fit_superquadric(np.asarray(cloud))
+    >>> bool(fit.fit_score < 0.005), pt.SUBFITS[int(fit.subfit)] in pt.SUBFITS
+    (True, True)
+    """
+    res = fit_superquadrics([points], key, config)
+    return jax.tree.map(lambda v: v[0], res)

@@ -1,0 +1,107 @@
+"""A small bounded Levenberg-Marquardt solver with robust (Cauchy) reweighting.
+
+Written for one problem and lifted with ``jax.vmap`` (many clouds, many starts,
+many sub-fits in one compiled call). Fixed iteration counts, no data-dependent
+control flow, so every problem in a batch costs the same and nothing recompiles.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["LMState", "lm_minimise"]
+
+
+class LMState(NamedTuple):
+    x: jax.Array  # (P,) parameters
+    cost: jax.Array  # () robust cost at x under the current scale
+    lam: jax.Array  # () damping
+    scale: jax.Array  # () Cauchy scale (inf = plain least squares)
+
+
+def _robust_cost(r: jax.Array, w: jax.Array, c: jax.Array) -> jax.Array:
+    c2 = c * c
+    return jnp.sum(w * jnp.where(jnp.isinf(c), r * r, c2 * jnp.log1p(r * r / jnp.where(jnp.isinf(c), 1.0, c2))))
+
+
+def lm_minimise(
+    residual_fn: Callable[[jax.Array], jax.Array],
+    x0: jax.Array,
+    lower: jax.Array,
+    upper: jax.Array,
+    free: jax.Array,
+    weights: jax.Array,
+    n_stages: int = 4,
+    n_inner: int = 10,
+    robust: bool = True,
+    robust_from: int = 1,
+    project: Callable[[jax.Array], jax.Array] | None = None,
+) -> LMState:
+    """Minimise ``sum_i weights_i * rho(residual_fn(x)_i)`` within box bounds.
+
+    Args:
+      residual_fn: ``x (P,) -> r (M,)``.
+      x0, lower, upper: ``(P,)`` start and bounds.
+      free: ``(P,)`` 1 for optimised parameters, 0 for frozen ones.
+      weights: ``(M,)`` per-residual weights (0 masks padded points).
+      n_stages, n_inner: ``n_stages`` stages of ``n_inner`` LM iterations. Stages
+        before ``robust_from`` are plain least squares; from it on (when
+        ``robust``) each stage sets the Cauchy scale to 2.5 x the robust (MAD)
+        spread of the current residuals.
+      project: optional extra map applied after each clipped step (coupled bounds).
+    Returns:
+      The final :class:`LMState`.
+    """
+    free = free.astype(x0.dtype)
+    proj = (lambda x: x) if project is None else project
+
+    def clip(x):
+        return proj(jnp.clip(x, lower, upper))
+
+    def iteration(state: LMState, _):
+        J, r = jax.jacfwd(lambda x: (residual_fn(x),) * 2, has_aux=True)(state.x)
+        c = state.scale
+        # IRLS weights of the Cauchy loss: rho'(r)/r = 1 / (1 + r^2/c^2)
+        wr = weights * jnp.where(jnp.isinf(c), 1.0, 1.0 / (1.0 + r * r / jnp.where(jnp.isinf(c), 1.0, c * c)))
+        J = J * free
+        H = (J * wr[:, None]).T @ J
+        g = (J * wr[:, None]).T @ r
+        d = jnp.diag(H)
+        A = H + jnp.diag(state.lam * (d + 1e-9) + (1.0 - free))
+        step = -jnp.linalg.solve(A, g)
+        x_new = clip(state.x + step * free)
+        cost_new = _robust_cost(residual_fn(x_new), weights, c)
+        ok = jnp.isfinite(cost_new) & (cost_new < state.cost)
+        return (
+            LMState(
+                x=jnp.where(ok, x_new, state.x),
+                cost=jnp.where(ok, cost_new, state.cost),
+                lam=jnp.clip(jnp.where(ok, state.lam * 0.3, state.lam * 4.0), 1e-9, 1e9),
+                scale=c,
+            ),
+            None,
+        )
+
+    def stage(state: LMState, k):
+        r = residual_fn(state.x)
+        mad = _weighted_median(jnp.abs(r), weights) * 1.4826
+        c = jnp.where((k < robust_from) | (not robust), jnp.inf, jnp.maximum(2.5 * mad, 1e-6))
+        state = LMState(state.x, _robust_cost(r, weights, c), state.lam, c)
+        state, _ = jax.lax.scan(iteration, state, None, length=n_inner)
+        return state, None
+
+    x0 = clip(x0)
+    init = LMState(x0, jnp.asarray(jnp.inf, x0.dtype), jnp.asarray(1e-3, x0.dtype), jnp.asarray(jnp.inf, x0.dtype))
+    state, _ = jax.lax.scan(stage, init, jnp.arange(n_stages))
+    return state
+
+
+def _weighted_median(v: jax.Array, w: jax.Array) -> jax.Array:
+    """Median of ``v`` over entries with weight > 0 (weights treated as a mask)."""
+    big = jnp.where(w > 0, v, jnp.inf)
+    s = jnp.sort(big)
+    n = jnp.sum(w > 0)
+    return s[jnp.maximum((n - 1) // 2, 0)]

@@ -1,0 +1,1 @@
+"""sims_mjx: see the README (not yet implemented; issue tracker has the plan)."""

@@ -1,0 +1,1 @@
+"""train: see the README (not yet implemented; issue tracker has the plan)."""
