@@ -175,7 +175,7 @@ def _truncate_rim(x: jax.Array, R0: jax.Array, q: jax.Array, w: jax.Array) -> ja
     a, e, _, _ = _unpack(x)
     z = _local_points(x, R0, q)[:, 2]
     zmax = jnp.max(jnp.where(w > 0, z, -jnp.inf))
-    s = jnp.clip(zmax / a[2], 1e-3, 1e3)
+    s = jnp.clip(zmax / a[2], 0.1, 10.0)
     la = x[_LOGA] + jnp.log(s) * jnp.array([e[0] / 2, e[0] / 2, 1.0])
     return x.at[_LOGA].set(la)
 
@@ -351,8 +351,43 @@ _FREE = {
 
 def _longest_axis_on_z(x: jax.Array, R0: jax.Array) -> tuple[jax.Array, jax.Array]:
     """The same SQ with its local axes relabelled so that its largest scale is along z."""
+    return _axis_on_z(x, R0, jnp.argmax(x[_LOGA]))
+
+
+def _bend_init(x: jax.Array, R0: jax.Array, q: jax.Array, w: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Start a bent fit from a plain one (z = its longest axis) with the data's own bending.
+
+    A bent axis is ``lateral(z) ~ c + kappa z^2 / 2`` near its centre: a weighted least
+    squares fit of the points' lateral coordinates against ``z^2`` gives the bending
+    direction (the frame is turned about z so it is +x), the curvature and the offset of
+    the axis from the plain fit's centre.
+    """
     R = R0 @ rotvec_to_matrix(x[_W])
-    k = jnp.argmax(x[_LOGA])
+    p = (q - x[_T]) @ R
+    ww = (w > 0).astype(q.dtype)
+    n = jnp.maximum(jnp.sum(ww), 1.0)
+    mean = lambda v: jnp.sum(ww * v) / n  # noqa: E731
+    u = p[:, 2] ** 2 - mean(p[:, 2] ** 2)
+    uu = jnp.maximum(mean(u * u), 1e-12)
+    beta = jnp.stack([mean(u * p[:, 0]), mean(u * p[:, 1])]) / uu
+    off = jnp.stack([mean(p[:, 0]), mean(p[:, 1])]) - beta * mean(p[:, 2] ** 2)
+    phi = jnp.arctan2(beta[1], beta[0])
+    kappa = 2.0 * jnp.sqrt(jnp.sum(beta * beta))
+    Rz = jnp.array([[jnp.cos(phi), -jnp.sin(phi), 0.0], [jnp.sin(phi), jnp.cos(phi), 0.0], [0.0, 0.0, 1.0]],
+                   dtype=q.dtype)
+    # lateral half-sizes around the bent axis instead of around the plain fit's straight one
+    lat = p[:, :2] - off - jnp.outer(p[:, 2] ** 2, beta)
+    lat = lat @ Rz[:2, :2]
+    half = jnp.max(jnp.where(ww[:, None] > 0, jnp.abs(lat), 0.0), axis=0)
+    la = x[_LOGA].at[0:2].set(jnp.log(jnp.maximum(jnp.minimum(half, jnp.exp(x[_LOGA][0:2])), 1e-3)))
+    t = x[_T] + R[:, :2] @ off
+    x = x.at[_W].set(0.0).at[_T].set(t).at[_LOGA].set(la).at[_B].set(kappa)
+    return _limit_bending(x), R @ Rz
+
+
+def _axis_on_z(x: jax.Array, R0: jax.Array, k: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The same SQ with its local axes relabelled (cyclically) so that its axis ``k`` is z."""
+    R = R0 @ rotvec_to_matrix(x[_W])
     perms = jnp.asarray(_PERMS, x.dtype)  # _PERMS[k] sends local z to old axis k
     order = jnp.array([[1, 2, 0], [2, 0, 1], [0, 1, 2]])[k]
     return x.at[_LOGA].set(x[_LOGA][order]).at[_W].set(0.0), R @ perms[k]
@@ -420,20 +455,20 @@ def fit_points(points: jax.Array, mask: jax.Array, key: jax.Array, config: FitCo
     # fine stage: robust LM on more points; tapered and bent continue from the plain fit
     xe, _ = run(x_ell[i_ell], Re, _FREE["plain"], plain, m, config.n_stages, 0)
     rs = config.n_refine_stages
-    # deformations act along the local z axis: also start them from the plain fit turned so
-    # that its longest axis is z (bending always; tapering from both, keeping the better)
+    # deformations act along the local z axis: bending starts from the plain fit turned so
+    # that its longest axis is z
     xl, Rl = _longest_axis_on_z(xe, Re)
     xt = xb = xe
     Rt = Rb = Re
     if use["tapered"]:
+        # tapering runs along z: try each axis of the plain fit as the tapering axis
         tap = partial(_ellipsoid_residuals, variant="tapered", cost=config.cost)
-        xt0, ct0 = run(xe, Re, _FREE["tapered"], tap, m, rs, 0)
-        xt1, ct1 = run(xl, Rl, _FREE["tapered"], tap, m, rs, 0)
-        pick = ct1 < ct0
-        xt, Rt = jnp.where(pick, xt1, xt0), jnp.where(pick, Rl, Re)
+        xs0, Rs0 = jax.vmap(lambda k: _axis_on_z(xe, Re, k))(jnp.arange(3))
+        xts, cts = jax.vmap(lambda x0, R0: run(x0, R0, _FREE["tapered"], tap, m, rs, 0))(xs0, Rs0)
+        xt, Rt = xts[jnp.argmin(cts)], Rs0[jnp.argmin(cts)]
     if use["bent"]:
-        xb, _ = run(xl, Rl, _FREE["bent"], partial(_ellipsoid_residuals, variant="bent", cost=config.cost), m, rs, 0)
-        Rb = Rl
+        xb0, Rb = _bend_init(xl, Rl, q_lm, w_lm)
+        xb, _ = run(xb0, Rb, _FREE["bent"], partial(_ellipsoid_residuals, variant="bent", cost=config.cost), m, rs, 0)
     xp, Rp = xe, Re
     if use["paraboloid"]:
         # one start per axis, opening towards the side where the cloud is wider (the rim)

@@ -39,10 +39,10 @@ def recovered():
     return out
 
 
-# Issue 2 asks for >= 95% of fits within 1% Chamfer for every kind. Plain and paraboloid
-# meet it; tapered and bent do not yet (about 65% and 75% measured): these are the
-# current floors, so a regression fails, and the gap is recorded in the issue.
-REQUIRED = {"plain": 0.95, "paraboloid": 0.95, "tapered": 0.5, "bent": 0.6}
+# Issue 2 asks for >= 95% of fits within 1% Chamfer for every kind. Plain, bent and
+# paraboloid meet it; tapered does not yet (about 90% measured on 30 shapes): its floor
+# here is the current level, so a regression fails, and the gap is noted in the issue.
+REQUIRED = {"plain": 0.95, "paraboloid": 0.95, "tapered": 0.85, "bent": 0.95}
 
 
 @pytest.mark.parametrize("kind", list(REQUIRED))
