@@ -55,6 +55,7 @@ from ._sampling import (  # noqa: E402
     surface_grid as surface_grid,
     surface_mesh as surface_mesh,
 )
+from ._synthetic import SYNTHETIC_KINDS as SYNTHETIC_KINDS, random_superquadric as random_superquadric  # noqa: E402
 from ._superquadric import (  # noqa: E402
     SUPERELLIPSOID as SUPERELLIPSOID,
     SUPERPARABOLOID as SUPERPARABOLOID,

@@ -442,6 +442,17 @@ def fit_points(points: jax.Array, mask: jax.Array, key: jax.Array, config: FitCo
         )
         return st.x, _trimmed_cost(resid(st.x, R0, q_lm[:n_pts]), w_lm[:n_pts])
 
+    def coarse_score(xs, Rs, kind):
+        """D(P,S) + D(S,P) of each start on the LM points: compares starts by geometry, which
+        a (trimmed) residual cost does not (a sliver fitting part of the cloud scores well)."""
+        eye, zero, one = jnp.eye(3, dtype=dtype), jnp.zeros(3, dtype), jnp.asarray(1.0, dtype)
+
+        def one_start(x, R, k):
+            S = sample_surface(_to_sq(x, R, kind, eye, zero, one), k, m).points
+            return symmetric_distance(q_lm, w_lm, S)
+
+        return jax.lax.map(lambda a: one_start(*a), (xs, Rs, jax.random.split(key, xs.shape[0])))
+
     plain = partial(_ellipsoid_residuals, variant="plain", cost=config.cost)
     use = {name: name in config.subfits for name in SUBFITS}
     # coarse stage: every axis assignment, on few points; keep the best start of each kind
@@ -450,7 +461,7 @@ def fit_points(points: jax.Array, mask: jax.Array, key: jax.Array, config: FitCo
         lambda x0, R0: run(x0, R0, free, resid, m0, config.n_coarse_stages, 1))
     x_ell0 = jax.vmap(lambda R: _init(half, R, SUPERELLIPSOID, (1.0, 1.0)))(R_ell)
     x_ell, c_ell = coarse(_FREE["plain"], plain)(x_ell0, R_ell)
-    i_ell = jnp.argmin(c_ell)
+    i_ell = jnp.argmin(coarse_score(x_ell, R_ell, SUPERELLIPSOID))
     Re = R_ell[i_ell]
     # fine stage: robust LM on more points; tapered and bent continue from the plain fit
     xe, _ = run(x_ell[i_ell], Re, _FREE["plain"], plain, m, config.n_stages, 0)
@@ -476,7 +487,7 @@ def fit_points(points: jax.Array, mask: jax.Array, key: jax.Array, config: FitCo
             R_ell, jnp.array([0, 1, 2]))
         x_par0 = jax.vmap(lambda R: _init(half, R, SUPERPARABOLOID, (1.0, 1.0)))(R_par)
         x_par, c_par = coarse(_FREE["paraboloid"], _paraboloid_residuals)(x_par0, R_par)
-        i_par = jnp.argmin(c_par)
+        i_par = jnp.argmin(coarse_score(x_par, R_par, SUPERPARABOLOID))
         Rp = R_par[i_par]
         xp, _ = run(x_par[i_par], Rp, _FREE["paraboloid"], _paraboloid_residuals, m, config.n_stages, 0)
         xp = _truncate_rim(xp, Rp, q_lm, w_lm)

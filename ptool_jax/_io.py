@@ -46,6 +46,7 @@ __all__ = [
 SUPPORTED_EXTENSIONS: tuple[str, ...] = (".ply", ".obj", ".off", ".stl", ".pcd", ".xyz")
 
 _MM_EXTENT_M = 5.0  # a cloud "in metres" larger than this is most likely in millimetres
+_M_EXTENT_AS_MM = 5e-3  # a cloud "in millimetres" smaller than this (m) is most likely in metres
 _DEGENERATE_RTOL = 1e-6  # singular-value ratio below which a cloud is planar / linear
 _NORMAL_K = 30  # neighbours for open3d normal estimation
 _ORIENT_K = 8  # neighbours with known normals used to orient a re-estimated one
@@ -707,6 +708,13 @@ def load_cloud(
         warnings.warn(
             f"{p}: the cloud is {extent:.4g} m across, which looks like millimetres; "
             f"load it with units='mm' (command line: --units mm)",
+            UnitsWarning,
+            stacklevel=2,
+        )
+    if units == "mm" and extent < _M_EXTENT_AS_MM:
+        warnings.warn(
+            f"{p}: loaded as millimetres the cloud is only {extent * 1e3:.3g} mm across; "
+            f"its coordinates are probably metres already (drop units='mm' / --units mm)",
             UnitsWarning,
             stacklevel=2,
         )

@@ -189,7 +189,7 @@ def plot_fits(
     if seg is not None and sq_segments is None and seg_ids:
         handles += [Line2D([], [], ls="", marker="o", ms=5, color=seg_colour[s]) for s in seg_ids]
         texts += [f"points of seg {s}" for s in seg_ids]
-    ncol = min(len(handles), 4) if handles else 1
+    ncol = min(len(handles), 2) if handles else 1  # narrow figures (tall tools) cut wider legends
     legend_in = (0.3 + 0.24 * -(-len(handles) // ncol)) if handles else 0.1
 
     fig, slots = _layout(2.0 * half, legend_in, bool(title), Figure)

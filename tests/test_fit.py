@@ -39,10 +39,8 @@ def recovered():
     return out
 
 
-# Issue 2 asks for >= 95% of fits within 1% Chamfer for every kind. Plain, bent and
-# paraboloid meet it; tapered does not yet (about 90% measured on 30 shapes): its floor
-# here is the current level, so a regression fails, and the gap is noted in the issue.
-REQUIRED = {"plain": 0.95, "paraboloid": 0.95, "tapered": 0.85, "bent": 0.95}
+# Issue 2: >= 95% of noise-free full-view fits within 1% Chamfer, for every kind.
+REQUIRED = {"plain": 0.95, "paraboloid": 0.95, "tapered": 0.95, "bent": 0.95}
 
 
 @pytest.mark.parametrize("kind", list(REQUIRED))

@@ -363,6 +363,10 @@ def test_units_mm(tmp_path: Path) -> None:
     np.testing.assert_allclose(c.normals, nrm, atol=1e-12)
     with pytest.raises(CloudError, match="units"):
         load_cloud(f, units="cm")
+    # the opposite mistake: a cloud already in metres loaded as millimetres
+    g = write_ply(tmp_path / "in_m.ply", pts, normals=nrm, binary=True)
+    with pytest.warns(UnitsWarning, match="probably metres"):
+        load_cloud(g, units="mm")
 
 
 # --------------------------------------------------------------------------------------
