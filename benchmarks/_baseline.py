@@ -17,8 +17,10 @@ Not a benchmark itself; imported by ``fit_accuracy.py`` and ``fit_speed.py``.
 
 from __future__ import annotations
 
+import json
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -126,35 +128,17 @@ def scipy_trf_fit(points: np.ndarray, max_nfev: int | None = None) -> tuple[pt.S
 # ----------------------------------------------------------------------------- synthetic shapes
 
 
-def random_sq(rng: np.random.Generator, kind: str) -> pt.Superquadric:
-    """A random SQ of one sub-fit kind with a uniformly random rotation (metres).
+#: The shape recipe shared with the tests: the library's synthetic-data generator.
+random_sq = pt.random_superquadric
 
-    Same recipe as ``tests/conftest.py::random_sq``: scales U(0.02, 0.12), e1, e2
-    U(0.1, 1.9) (superparaboloid e1 U(0.4, 1.9)), taper U(-0.6, 0.6), bent parts
-    long and thin, bent by 0.3-0.9 rad each way.
-    """
-    from scipy.spatial.transform import Rotation
 
-    scale = rng.uniform(0.02, 0.12, 3)
-    shape = rng.uniform(0.1, 1.9, 2)
-    R = Rotation.random(random_state=rng).as_matrix()
-    euler = np.asarray(pt.matrix_to_euler_zyz(R))
-    centre = rng.uniform(-0.5, 0.5, 3)
-    taper = np.zeros(2)
-    bend = 0.0
-    k = pt.SUPERELLIPSOID
-    if kind == "tapered":
-        taper = rng.uniform(-0.6, 0.6, 2)
-    elif kind == "bent":
-        scale[2] = rng.uniform(0.08, 0.15)
-        scale[:2] = rng.uniform(0.01, 0.03, 2)
-        bend = float(rng.choice([-1, 1]) * scale[2] / rng.uniform(0.3, 0.9))
-    elif kind == "paraboloid":
-        k = pt.SUPERPARABOLOID
-        shape[0] = rng.uniform(0.4, 1.9)
-    elif kind != "plain":
-        raise ValueError(f"unknown kind {kind!r}")
-    return pt.Superquadric.create(scale, shape, euler, centre, taper, bend, k)
+def emit(out: dict, path: str | None) -> dict:
+    """Print ``out`` as JSON on stdout and, with ``path``, write the same text there."""
+    text = json.dumps(out, indent=1)
+    print(text)
+    if path:
+        Path(path).write_text(text + "\n")
+    return out
 
 
 #: Condition names (keys of the JSON) and the shared npz key prefixes.

@@ -50,7 +50,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # see _baseline / README: th
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # SVDs is 20-50x slower on a busy 2-core machine
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -63,6 +62,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import ptool_jax as pt  # noqa: E402
 from _baseline import (  # noqa: E402
     CONDITIONS,
+    emit,
     OUTLIERS_ADDED_PER_POINT,
     log,
     make_conditions,
@@ -337,11 +337,7 @@ def main(argv=None) -> dict:
         "total_s": time.perf_counter() - t_start,
     }
     out = finite_or_none(out)  # null = non-finite (e.g. a p90 over failed fits)
-    text = json.dumps(out, indent=1)
-    print(text)
-    if a.out:
-        Path(a.out).write_text(text + "\n")
-    return out
+    return emit(out, a.out)
 
 
 if __name__ == "__main__":

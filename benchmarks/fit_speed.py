@@ -31,7 +31,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # threaded BLAS makes scipy'
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # slower on a busy 2-core machine (measured)
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -42,7 +41,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import ptool_jax as pt  # noqa: E402
-from _baseline import log, ptool_workers, random_sq, scipy_trf_fit  # noqa: E402
+from _baseline import emit, log, ptool_workers, random_sq, scipy_trf_fit  # noqa: E402
 
 GOAL = {
     "ptool_fits_per_s_at_batch_200": 300,
@@ -167,11 +166,7 @@ def main(argv=None) -> dict:
                         "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS")},
         "total_s": time.perf_counter() - t_start,
     }
-    text = json.dumps(out, indent=1)
-    print(text)
-    if a.out:
-        Path(a.out).write_text(text + "\n")
-    return out
+    return emit(out, a.out)
 
 
 if __name__ == "__main__":

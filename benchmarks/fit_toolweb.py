@@ -28,7 +28,6 @@ Prints one JSON object on stdout; progress goes to stderr.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -43,19 +42,7 @@ import numpy as np
 import ptool_jax as pt
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _baseline import ptool_workers  # noqa: E402
-
-
-def log(*a) -> None:
-    print(*a, file=sys.stderr, flush=True)
-
-
-def emit(out: dict, path: str | None) -> dict:
-    text = json.dumps(out, indent=1)
-    print(text)
-    if path:
-        Path(path).write_text(text + "\n")
-    return out
+from _baseline import emit, log, ptool_workers  # noqa: E402
 
 
 def score_floor(sqs: pt.Superquadric, n_valid: np.ndarray, n_points: int, seed: int, chunk: int = 64) -> np.ndarray:

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._mass import MassProperties, tool_mass_properties
-from ._rotation import euler_zyz_to_matrix, matrix_to_euler_zyz, rot_x, rot_y, rot_z
+from ._rotation import matrix_to_euler_zyz, rot_x, rot_y, rot_z
 from ._sampling import sample_surface
 from ._superquadric import SUPERPARABOLOID, Superquadric
 
