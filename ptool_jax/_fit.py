@@ -1,17 +1,27 @@
 """Fitting superquadrics to point clouds: batched, bounded, robust Levenberg-Marquardt.
 
 The pure core is :func:`fit_points` (one padded cloud, jit/vmap friendly); the host
-wrappers :func:`fit_superquadric` and :func:`fit_superquadrics` downsample, pad and
-batch many clouds of different sizes into one compiled call.
+wrapper :func:`fit_superquadrics` validates, downsamples, pads and fits many clouds of
+different sizes with one compiled program, one block of clouds per core.
 
-Per cloud (METHOD.md 2): the cloud is centred and rotated into its PCA frame and
-scaled to unit half-extent; four sub-fits run (plain, tapered, bent superellipsoid
-and superparaboloid), each from several axis assignments of the PCA frame, on the
-Solina-Bajcsy cost ``sqrt(a1 a2 a3) (F^e1 - 1)`` (a Sampson distance for the
-superparaboloid, whose ``F`` vanishes on its surface) with Cauchy reweighting
-against outliers. The candidate of each sub-fit and then the sub-fit are chosen by
-the symmetric nearest-neighbour distance ``D(P, S) + D(S, P)`` between the cloud
-and a surface sample of the same size, which is returned as the fit score (m).
+Per cloud (METHOD.md 2):
+
+1. isolated points (nearest neighbour > 3x the median spacing) are set aside as
+   outliers; the rest is centred, rotated into its PCA frame and scaled to unit size;
+2. coarse stage: a plain superellipsoid and a superparaboloid from each of the three
+   axis assignments of the PCA frame (the paraboloid opening towards the wider side),
+   on a few points; the best start of each kind by ``D(P,S) + D(S,P)``;
+3. fine stage: bounded LM with Cauchy reweighting on the Solina-Bajcsy cost
+   ``sqrt(a1 a2 a3) (F^e1 - 1)`` (a Sampson distance for the superparaboloid, whose
+   ``F`` vanishes on its surface); scales are capped by the data's extent in the SQ's
+   own frame (the paper's bounding-box bounds); the tapered sub-fit starts from the
+   plain fit with each of its axes as the tapering axis, the bent one from a
+   least-squares estimate of the data's bending;
+4. the paper's score ``D(P,S) + D(S,P)`` (mean nearest-neighbour distances between the
+   cloud and a surface sample of the same size, metres) of each sub-fit; the lowest
+   (on the non-outlier points; the simpler sub-fit on near ties) is chosen and its
+   score on all points returned as the fit score.
+
 """
 
 from __future__ import annotations
@@ -58,9 +68,10 @@ class FitConfig(NamedTuple):
     n_points: clouds are downsampled to this many points (paper: 1000).
     n_lm_points: points used inside the LM iterations (a random subset).
     n_coarse_points, n_coarse_stages: the coarse stage that picks the axis assignment
-      (least squares, then robust), compared by a trimmed mean of squared residuals.
+      (least squares, then robust), compared by ``D(P,S) + D(S,P)``.
     n_stages, n_inner: LM stages (of ``n_inner`` iterations) of the fine stage (robust).
-    n_refine_stages: LM stages of the tapered and bent sub-fits, started from the plain fit.
+    n_refine_stages: LM stages of the tapered and bent sub-fits, started from the plain
+      fit (the three tapered starts are compared by a trimmed mean of squared residuals).
     robust: Cauchy reweighting against outliers.
     cost: ``"solina"`` (the paper's Solina-Bajcsy cost, default) or ``"radial"``
       (radial Euclidean distance) for the superellipsoid sub-fits.
@@ -556,9 +567,11 @@ def _workers() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
 
 
-#: Block sizes (clouds per compiled call): a few fixed ones, so any batch size reuses
-#: at most three compilations.
-BLOCK_SIZES = (1, 8, 32)
+#: Block sizes (clouds per compiled call): two fixed ones, so any batch size reuses at
+#: most two compilations. Blocks are small because the clouds of a block are fitted one
+#: after another anyway (``lax.map``) and small blocks balance the cores (measured on 2
+#: cores: 200 clouds at 28 fits/s in blocks of 32, 35 fits/s in blocks of 4).
+BLOCK_SIZES = (1, 4)
 
 
 def fit_superquadrics(
