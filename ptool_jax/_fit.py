@@ -471,7 +471,7 @@ def fit_points(points: jax.Array, mask: jax.Array, key: jax.Array, config: FitCo
     coarse = lambda free, resid: jax.vmap(  # noqa: E731
         lambda x0, R0: run(x0, R0, free, resid, m0, config.n_coarse_stages, 1))
     x_ell0 = jax.vmap(lambda R: _init(half, R, SUPERELLIPSOID, (1.0, 1.0)))(R_ell)
-    x_ell, c_ell = coarse(_FREE["plain"], plain)(x_ell0, R_ell)
+    x_ell, _ = coarse(_FREE["plain"], plain)(x_ell0, R_ell)
     i_ell = jnp.argmin(coarse_score(x_ell, R_ell, SUPERELLIPSOID))
     Re = R_ell[i_ell]
     # fine stage: robust LM on more points; tapered and bent continue from the plain fit
@@ -485,9 +485,12 @@ def fit_points(points: jax.Array, mask: jax.Array, key: jax.Array, config: FitCo
     if use["tapered"]:
         # tapering runs along z: try each axis of the plain fit as the tapering axis
         tap = partial(_ellipsoid_residuals, variant="tapered", cost=config.cost)
+        # (one stage from each, then the best one continues)
         xs0, Rs0 = jax.vmap(lambda k: _axis_on_z(xe, Re, k))(jnp.arange(3))
-        xts, cts = jax.vmap(lambda x0, R0: run(x0, R0, _FREE["tapered"], tap, m, rs, 0))(xs0, Rs0)
+        xts, cts = jax.vmap(lambda x0, R0: run(x0, R0, _FREE["tapered"], tap, m, 1, 0))(xs0, Rs0)
         xt, Rt = xts[jnp.argmin(cts)], Rs0[jnp.argmin(cts)]
+        if rs > 1:
+            xt, _ = run(xt, Rt, _FREE["tapered"], tap, m, rs - 1, 0)
     if use["bent"]:
         xb0, Rb = _bend_init(xl, Rl, q_lm, w_lm)
         xb, _ = run(xb0, Rb, _FREE["bent"], partial(_ellipsoid_residuals, variant="bent", cost=config.cost), m, rs, 0)
@@ -497,7 +500,7 @@ def fit_points(points: jax.Array, mask: jax.Array, key: jax.Array, config: FitCo
         R_par = jax.vmap(lambda R, k: jnp.where(_rim_side(q_lm, w_lm, k) > 0, R, R @ jnp.asarray(_FLIP, dtype)))(
             R_ell, jnp.array([0, 1, 2]))
         x_par0 = jax.vmap(lambda R: _init(half, R, SUPERPARABOLOID, (1.0, 1.0)))(R_par)
-        x_par, c_par = coarse(_FREE["paraboloid"], _paraboloid_residuals)(x_par0, R_par)
+        x_par, _ = coarse(_FREE["paraboloid"], _paraboloid_residuals)(x_par0, R_par)
         i_par = jnp.argmin(coarse_score(x_par, R_par, SUPERPARABOLOID))
         Rp = R_par[i_par]
         xp, _ = run(x_par[i_par], Rp, _FREE["paraboloid"], _paraboloid_residuals, m, config.n_stages, 0)
