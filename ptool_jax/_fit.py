@@ -194,9 +194,13 @@ def _truncate_rim(x: jax.Array, R0: jax.Array, q: jax.Array, w: jax.Array) -> ja
 # ----------------------------------------------------------------------------- scoring
 
 
+def _pairwise_sq(P: jax.Array, S: jax.Array) -> jax.Array:
+    """``(N, K)`` squared distances between the rows of ``P`` and ``S`` (one matrix product)."""
+    return jnp.maximum(jnp.sum(P * P, 1)[:, None] + jnp.sum(S * S, 1)[None, :] - 2.0 * P @ S.T, 0.0)
+
+
 def _nn_distances(P: jax.Array, mask: jax.Array, S: jax.Array) -> tuple[jax.Array, jax.Array]:
-    d2 = jnp.sum(P * P, 1)[:, None] + jnp.sum(S * S, 1)[None, :] - 2.0 * P @ S.T
-    d2 = jnp.maximum(d2, 0.0)
+    d2 = _pairwise_sq(P, S)
     p_to_s = jnp.sqrt(jnp.min(d2, axis=1))
     s_to_p = jnp.sqrt(jnp.min(jnp.where(mask[:, None] > 0, d2, jnp.inf), axis=0))
     return p_to_s, s_to_p
@@ -216,7 +220,7 @@ def symmetric_distance(P: jax.Array, mask: jax.Array, S: jax.Array) -> jax.Array
 
 def _scores(P: jax.Array, mask: jax.Array, inliers: jax.Array, S: jax.Array) -> tuple[jax.Array, jax.Array]:
     """:func:`symmetric_distance` on all valid points and on the ``inliers`` only (one distance matrix)."""
-    d2 = jnp.maximum(jnp.sum(P * P, 1)[:, None] + jnp.sum(S * S, 1)[None, :] - 2.0 * P @ S.T, 0.0)
+    d2 = _pairwise_sq(P, S)
     p_to_s = jnp.sqrt(jnp.min(d2, axis=1))
 
     def one(w):
@@ -267,7 +271,7 @@ def _sparse_point_filter(points: jax.Array, mask: jax.Array, factor: float = 3.0
     """Mask of points whose nearest neighbour is closer than ``factor`` x the median
     nearest-neighbour distance: drops isolated outliers and keeps the surface points
     of a reasonably sampled cloud (a cheap statistical outlier filter, once per cloud)."""
-    d2 = jnp.sum(points * points, 1)[:, None] + jnp.sum(points * points, 1)[None, :] - 2.0 * points @ points.T
+    d2 = _pairwise_sq(points, points)
     n = points.shape[0]
     d2 = jnp.where((mask[None, :] > 0) & ~jnp.eye(n, dtype=bool), d2, jnp.inf)
     nn = jnp.sqrt(jnp.maximum(jnp.min(d2, axis=1), 0.0))
