@@ -37,7 +37,7 @@ import numpy as np
 
 from ._deform import unbend, untaper
 from ._lm import lm_minimise
-from ._rotation import matrix_to_euler_zyz, rotvec_to_matrix
+from ._rotation import matrix_to_euler_zyz, rot_z, rotvec_to_matrix
 from ._sampling import sample_surface
 from ._superquadric import SUPERELLIPSOID, SUPERPARABOLOID, Superquadric, inside_outside_canonical
 
@@ -199,11 +199,11 @@ def _pairwise_sq(P: jax.Array, S: jax.Array) -> jax.Array:
     return jnp.maximum(jnp.sum(P * P, 1)[:, None] + jnp.sum(S * S, 1)[None, :] - 2.0 * P @ S.T, 0.0)
 
 
-def _nn_distances(P: jax.Array, mask: jax.Array, S: jax.Array) -> tuple[jax.Array, jax.Array]:
-    d2 = _pairwise_sq(P, S)
-    p_to_s = jnp.sqrt(jnp.min(d2, axis=1))
-    s_to_p = jnp.sqrt(jnp.min(jnp.where(mask[:, None] > 0, d2, jnp.inf), axis=0))
-    return p_to_s, s_to_p
+def _symmetric_from(d2: jax.Array, p_to_s: jax.Array, w: jax.Array) -> jax.Array:
+    """``D(P,S) + D(S,P)`` over the points with ``w > 0``, from the squared distance matrix
+    ``d2`` ``(N, K)`` and each point's distance to its nearest sample ``p_to_s`` ``(N,)``."""
+    s_to_p = jnp.sqrt(jnp.min(jnp.where(w[:, None] > 0, d2, jnp.inf), axis=0))
+    return jnp.sum(jnp.where(w > 0, p_to_s, 0.0)) / jnp.maximum(jnp.sum(w > 0), 1) + jnp.mean(s_to_p)
 
 
 def symmetric_distance(P: jax.Array, mask: jax.Array, S: jax.Array) -> jax.Array:
@@ -213,21 +213,15 @@ def symmetric_distance(P: jax.Array, mask: jax.Array, S: jax.Array) -> jax.Array
       P: ``(N, 3)`` cloud; ``mask`` ``(N,)`` marks its valid points.
       S: ``(K, 3)`` surface sample.
     """
-    p_to_s, s_to_p = _nn_distances(P, mask, S)
-    n = jnp.maximum(jnp.sum(mask > 0), 1)
-    return jnp.sum(jnp.where(mask > 0, p_to_s, 0.0)) / n + jnp.mean(s_to_p)
+    d2 = _pairwise_sq(P, S)
+    return _symmetric_from(d2, jnp.sqrt(jnp.min(d2, axis=1)), mask)
 
 
 def _scores(P: jax.Array, mask: jax.Array, inliers: jax.Array, S: jax.Array) -> tuple[jax.Array, jax.Array]:
     """:func:`symmetric_distance` on all valid points and on the ``inliers`` only (one distance matrix)."""
     d2 = _pairwise_sq(P, S)
     p_to_s = jnp.sqrt(jnp.min(d2, axis=1))
-
-    def one(w):
-        s_to_p = jnp.sqrt(jnp.min(jnp.where(w[:, None] > 0, d2, jnp.inf), axis=0))
-        return jnp.sum(jnp.where(w > 0, p_to_s, 0.0)) / jnp.maximum(jnp.sum(w > 0), 1) + jnp.mean(s_to_p)
-
-    return one(mask), one(inliers)
+    return _symmetric_from(d2, p_to_s, mask), _symmetric_from(d2, p_to_s, inliers)
 
 
 def _rim_side(q: jax.Array, w: jax.Array, k: jax.Array) -> jax.Array:
@@ -274,7 +268,7 @@ def _sparse_point_filter(points: jax.Array, mask: jax.Array, factor: float = 3.0
     d2 = _pairwise_sq(points, points)
     n = points.shape[0]
     d2 = jnp.where((mask[None, :] > 0) & ~jnp.eye(n, dtype=bool), d2, jnp.inf)
-    nn = jnp.sqrt(jnp.maximum(jnp.min(d2, axis=1), 0.0))
+    nn = jnp.sqrt(jnp.min(d2, axis=1))
     valid = mask > 0
     med = _masked_quantile(nn, valid, 0.5)
     return (valid & (nn <= factor * med)).astype(points.dtype)
@@ -388,8 +382,7 @@ def _bend_init(x: jax.Array, R0: jax.Array, q: jax.Array, w: jax.Array) -> tuple
     off = jnp.stack([mean(p[:, 0]), mean(p[:, 1])]) - beta * mean(p[:, 2] ** 2)
     phi = jnp.arctan2(beta[1], beta[0])
     kappa = 2.0 * jnp.sqrt(jnp.sum(beta * beta))
-    Rz = jnp.array([[jnp.cos(phi), -jnp.sin(phi), 0.0], [jnp.sin(phi), jnp.cos(phi), 0.0], [0.0, 0.0, 1.0]],
-                   dtype=q.dtype)
+    Rz = rot_z(phi)
     # lateral half-sizes around the bent axis instead of around the plain fit's straight one
     lat = p[:, :2] - off - jnp.outer(p[:, 2] ** 2, beta)
     lat = lat @ Rz[:2, :2]
