@@ -1,1 +1,30 @@
-"""project: see the README (not yet implemented; issue tracker has the plan)."""
+"""project: assess any tool's point cloud for a task (projection, METHOD.md 8-10).
+
+>>> import project  # doctest: +SKIP
+>>> result = project.project("spoon.ply", "scooping_grains", mass=0.05)  # doctest: +SKIP
+>>> result.category, result.score  # doctest: +SKIP
+"""
+
+from ._candidates import CandidateSet as CandidateSet, build_candidates as build_candidates
+from ._gradient import GradientConfig as GradientConfig, RefinedCandidates as RefinedCandidates, refine as refine
+from ._gradient import union_fit as union_fit
+from ._project import (
+    MODES as MODES,
+    Alternative as Alternative,
+    ProjectionResult as ProjectionResult,
+    project as project,
+    project_tasks as project_tasks,
+)
+from ._evaluate import evaluate as evaluate, find_labelled_tools as find_labelled_tools
+from ._dataset import project_dataset as project_dataset, result_to_dict as result_to_dict
+from ._metrics import metric1 as metric1, balanced_accuracy as balanced_accuracy
+from ._seeding import SeedConfig as SeedConfig, seed_regions as seed_regions
+from ._task_functions import TASK_NAMES as TASK_NAMES, TaskFunctionLike as TaskFunctionLike
+from ._task_functions import resolve_task_function as resolve_task_function
+
+__all__ = [
+    "Alternative", "CandidateSet", "GradientConfig", "MODES", "ProjectionResult", "RefinedCandidates",
+    "SeedConfig", "TASK_NAMES", "TaskFunctionLike", "balanced_accuracy", "build_candidates", "evaluate", "find_labelled_tools", "metric1",
+    "project_dataset", "result_to_dict", "project", "project_tasks", "refine",
+    "resolve_task_function", "seed_regions", "union_fit",
+]

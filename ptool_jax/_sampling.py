@@ -127,15 +127,18 @@ def _cell_centres(nu: int, nv: int, dtype) -> jax.Array:
     return jnp.stack(jnp.meshgrid(u, v, indexing="ij"), -1).reshape(-1, 2)
 
 
-def _sample_surface(sq: Superquadric, key: jax.Array, n: int = 1000) -> SurfaceSample:
+def _sample_surface(sq: Superquadric, key: jax.Array, n: int = 1000, grid: tuple[int, int] = (GRID_U, GRID_V)
+                    ) -> SurfaceSample:
     """``n`` close-to-uniform samples of one SQ's surface, with exact outward normals.
 
     Superparaboloids are sampled on their curved surface only (the open rim is
     not capped), which is what a scanned bowl or spoon head looks like.
-    ``n`` is static. Batch over SQs with ``jax.vmap(sample_surface, (0, 0, None))``.
+    ``n`` and ``grid`` (the resampling grid, cells along the profile and around z; its
+    cost dominates for small ``n``: a coarser grid is a cheaper, less uniform sample) are
+    static. Batch over SQs with ``jax.vmap(sample_surface, (0, 0, None))``.
     """
     dtype = sq.scale.dtype
-    nu, nv = GRID_U, GRID_V
+    nu, nv = grid
     centres = _cell_centres(nu, nv, dtype)
     # cell areas from the corner grid: half the cross product of the diagonals
     u = jnp.linspace(0.0, 1.0, nu + 1, dtype=dtype).at[0].set(1e-6).at[-1].set(1.0 - 1e-6)
@@ -157,7 +160,7 @@ def _sample_surface(sq: Superquadric, key: jax.Array, n: int = 1000) -> SurfaceS
     return SurfaceSample(pts, nrm)
 
 
-sample_surface = jax.jit(_sample_surface, static_argnames=("n",))
+sample_surface = jax.jit(_sample_surface, static_argnames=("n", "grid"))
 sample_surface.__doc__ = _sample_surface.__doc__
 
 

@@ -505,6 +505,16 @@ def _build_parser() -> _Parser:
     e.add_argument("--json", metavar="OUT", help="write the p-tools to this JSON file")
     e.add_argument("--seed", type=int, default=0, help="random seed of the fits (default 0)")
     e.set_defaults(func=_cmd_extract)
+
+    from project.cli import add_project_parsers
+
+    add_project_parsers(sub, fmt)
+    from sims_mjx.cli import add_simulate_parser
+
+    add_simulate_parser(sub)
+    from train.cli import add_train_parser
+
+    add_train_parser(sub)
     return p
 
 
@@ -540,14 +550,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as e:  # --help, --version
         return int(e.code or 0) if not isinstance(e.code, str) else 2
     if args.command is None:
-        _error("choose a command: fit or extract (see 'ptool --help'; try 'ptool fit --example')")
+        _error("choose a command (see 'ptool --help'; try 'ptool demo')")
         return 2
     with warnings.catch_warnings():
         warnings.simplefilter("always", UnitsWarning)
         warnings.showwarning = _show_warning
         try:
             return int(args.func(args))
-        except (_UsageError, CloudError) as e:
+        except (_UsageError, CloudError, ValueError) as e:
             _error(str(e))
             return 2
         except _Unavailable as e:

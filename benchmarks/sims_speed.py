@@ -1,0 +1,97 @@
+"""Speed of the task simulations: MJX vs MuJoCo C rollout side by side, and labelling time (JSON on stdout).
+
+Per registered task whose module exists: tool-rollouts/s of MJX at batch 16, 64, 256
+(compile time reported apart: the first call at each batch size minus a second, timed
+call) and of MuJoCo C ``rollout`` on the same models, with the ratio C/MJX; then the
+time to label 1000 ToolWeb reference p-tools (3 runs each) with the default engine.
+
+    .venv/bin/python benchmarks/sims_speed.py            # full (tens of minutes)
+    .venv/bin/python benchmarks/sims_speed.py --quick    # batch 4, 30 p-tools: a smoke check
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import platform
+import time
+
+import numpy as np
+
+import ptool_jax as pt
+import sims_mjx
+from sims_mjx._engines import rollout_mjx, rollout_mujoco
+from sims_mjx._geometry import tool_geometries
+from sims_mjx._simulate import _compile
+
+
+def _available_tasks() -> list[str]:
+    return [t for t in sims_mjx.TASK_NAMES if importlib.util.find_spec(f"sims_mjx.tasks.{t}") is not None]
+
+
+def _tools(n: int, seed: int = 0) -> np.ndarray:
+    """``n`` ToolWeb reference p-tools (or the example tools, repeated, without the data)."""
+    try:
+        V = np.asarray(pt.load_reference_ptools()[0], float).reshape(-1, 25)
+    except Exception:
+        V = np.stack(list(sims_mjx.EXAMPLE_TOOLS.values()))
+    rng = np.random.default_rng(seed)
+    return V[rng.choice(len(V), n, replace=n > len(V))]
+
+
+def _models(task: str, V: np.ndarray):
+    mod = sims_mjx.get_task(task)
+    ms = [_compile(mod, tg, np.zeros(6)) for tg in tool_geometries(V, task)]
+    return mod, ms, np.stack([mod.controls(m) for m in ms])
+
+
+def bench_task(task: str, batches: list[int]) -> dict:
+    out = {"batches": {}}
+    for b in batches:
+        mod, ms, u = _models(task, _tools(b, seed=b))
+        steps = mod.N_STEPS
+        t0 = time.perf_counter()
+        rollout_mujoco(ms, u, steps, mod.RECORD_EVERY)
+        t_c = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        rollout_mjx(ms, u, steps, mod.RECORD_EVERY)
+        t_first = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        rollout_mjx(ms, u, steps, mod.RECORD_EVERY)
+        t_j = time.perf_counter() - t0
+        out["batches"][str(b)] = {
+            "mujoco_rollouts_per_s": b / t_c, "mjx_rollouts_per_s": b / t_j,
+            "mujoco_steps_per_s": b * steps / t_c, "mjx_steps_per_s": b * steps / t_j,
+            "mjx_compile_s": max(t_first - t_j, 0.0), "ratio_mujoco_over_mjx": t_j / t_c,
+        }
+    out["n_steps"] = steps
+    return out
+
+
+def bench_label(task: str, n: int) -> dict:
+    V = _tools(n, seed=1)
+    t0 = time.perf_counter()
+    r = sims_mjx.simulate(V, task, runs=3)
+    dt = time.perf_counter() - t0
+    return {"n_ptools": n, "runs": 3, "engine": sims_mjx.DEFAULT_ENGINE, "seconds": dt,
+            "seconds_per_1000": dt * 1000 / n, "failed": int(r.failed.sum())}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="batch 4 and 30 p-tools only")
+    ap.add_argument("--tasks", nargs="*", help="subset of tasks (default: all whose modules exist)")
+    args = ap.parse_args()
+    tasks = args.tasks or _available_tasks()
+    batches = [4] if args.quick else [16, 64, 256]
+    n_label = 30 if args.quick else 1000
+    res = {"machine": {"cpus": os.cpu_count(), "platform": platform.platform()}, "quick": args.quick, "tasks": {}}
+    for t in tasks:
+        res["tasks"][t] = {"speed": bench_task(t, batches), "label": bench_label(t, n_label)}
+    print(json.dumps(res, indent=1))
+
+
+if __name__ == "__main__":
+    main()

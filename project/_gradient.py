@@ -1,0 +1,177 @@
+"""Gradient-guided ("Lamarckian") projection (METHOD.md 9).
+
+From the best random candidates, take optax Adam steps on
+``w_task * task_n(p) - w_fit * fit_n(S_g, S_a; cloud)`` with respect to both SQs'
+continuous parameters (scale, shape exponents, ZYZ angles, centre, tapering), where
+``task_n`` and ``fit_n`` are the task output and the union fit score normalised by the
+random candidates' ranges (the same normalisation as the vote). Everything on the path
+(SQ sampling, p-tool frame, mass properties, the GP mean) is JAX, so ``jax.grad`` runs
+end to end. The kind (ellipsoid / paraboloid) and the bending radius stay fixed: a
+radius of 0 means "not bent", a discrete choice gradients cannot make.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+import ptool_jax as pt
+
+__all__ = ["GradientConfig", "RefinedCandidates", "union_fit", "refine"]
+
+
+class GradientConfig(NamedTuple):
+    """Settings of the gradient-guided refinement."""
+
+    top_k: int = 8  # random candidates refined
+    steps: int = 40  # Adam steps
+    learning_rate: float = 0.02  # in the normalised parameter units below
+    n_samples: int = 256  # surface samples per SQ for the fit term
+
+
+class RefinedCandidates(NamedTuple):
+    """Refined p-tools (``k`` of them), cloud frame."""
+
+    grasp: pt.Superquadric  # (k,)
+    action: pt.Superquadric  # (k,)
+    raw: np.ndarray  # (k,) task output
+    fit: np.ndarray  # (k,) m, union fit score
+    vote: np.ndarray  # (k,) normalised weighted vote (same scale as the random candidates')
+
+
+_SCALE_MIN, _SCALE_MAX = 1e-3, 1.0  # m
+_SHAPE_MIN, _SHAPE_MAX = 0.1, 2.0
+_TAPER_MAX = 1.0
+
+
+def union_fit(grasp: pt.Superquadric, action: pt.Superquadric, points: jax.Array, mask: jax.Array,
+              key: jax.Array, n_samples: int = 256) -> jax.Array:
+    """``D(P, S_g u S_a) + D(S_g u S_a, P)`` in m, differentiable in both SQs' parameters.
+
+    The same score as :func:`project._candidates.pair_fit_scores` (equal samples per part).
+    """
+    kg, ka = jax.random.split(key)
+    Sg = pt.sample_surface(grasp, kg, n_samples).points
+    Sa = pt.sample_surface(action, ka, n_samples).points
+    S = jnp.concatenate([Sg, Sa])
+    d2 = jnp.sum((points[:, None, :] - S[None, :, :]) ** 2, axis=-1)
+    w = mask / jnp.sum(mask)
+    d_p = jnp.sqrt(jnp.min(d2, axis=1) + 1e-12)
+    d_s = jnp.sqrt(jnp.min(jnp.where(mask[:, None] > 0, d2, 1e6), axis=0) + 1e-12)
+    return jnp.sum(w * d_p) + jnp.mean(d_s)
+
+
+def _to_params(sq: pt.Superquadric, length: jax.Array) -> dict:
+    return dict(log_scale=jnp.log(sq.scale), shape=sq.shape, euler=sq.euler_zyz, centre=sq.centre / length,
+                taper=sq.taper)
+
+
+def _from_params(p: dict, like: pt.Superquadric, length: jax.Array) -> pt.Superquadric:
+    return like.replace(scale=jnp.clip(jnp.exp(p["log_scale"]), _SCALE_MIN, _SCALE_MAX),
+                        shape=jnp.clip(p["shape"], _SHAPE_MIN, _SHAPE_MAX), euler_zyz=p["euler"],
+                        centre=p["centre"] * length, taper=jnp.clip(p["taper"], -_TAPER_MAX, _TAPER_MAX))
+
+
+def _project_params(p: dict) -> dict:
+    """Keep parameters inside their bounds after a step (projected gradient)."""
+    return dict(p, log_scale=jnp.clip(p["log_scale"], np.log(_SCALE_MIN), np.log(_SCALE_MAX)),
+                shape=jnp.clip(p["shape"], _SHAPE_MIN, _SHAPE_MAX),
+                taper=jnp.clip(p["taper"], -_TAPER_MAX, _TAPER_MAX))
+
+
+class _Static:
+    """Identity-hashed wrapper so a task function's ``predict`` can be a static jit argument."""
+
+    def __init__(self, fn: Callable):
+        self.fn = fn
+
+    def __call__(self, x):
+        return self.fn(x)
+
+
+_WRAPPED: dict[tuple[int, str], _Static] = {}
+
+
+def _static(fn: Callable) -> _Static:
+    """One wrapper per task-function object (bound methods are new objects on every access)."""
+    owner = getattr(fn, "__self__", None)
+    key = (id(owner), fn.__name__) if owner is not None else (id(fn), "")
+    if key not in _WRAPPED:
+        _WRAPPED[key] = _Static(fn)
+    return _WRAPPED[key]
+
+
+def _path(g0, a0, key, P, Msk, length, mass, norm, predict, w_fit, w_task, config):
+    t_lo, t_span, f_lo, f_span = norm[0], norm[1], norm[2], norm[3]
+
+    def evaluate(params):
+        g, a = _from_params(params[0], g0, length), _from_params(params[1], a0, length)
+        feat = pt.PTool.from_superquadrics(g, a, mass).features()
+        raw = predict(feat[None])[0]
+        fit = union_fit(g, a, P, Msk, key, config.n_samples)
+        vote = w_fit * (1.0 - (fit - f_lo) / f_span) + w_task * (raw - t_lo) / t_span
+        return vote, (raw, fit)
+
+    opt = optax.adam(config.learning_rate)
+    vg = jax.value_and_grad(evaluate, has_aux=True)
+    params = (_to_params(g0, length), _to_params(a0, length))
+
+    def keep_best(best, cand):
+        better = cand[0] > best[0]
+        return jax.tree.map(lambda new, old: jnp.where(better, new, old), cand, best)
+
+    def step(carry, _):
+        params, state, best = carry
+        (vote, (raw, fit)), grad = vg(params)
+        best = keep_best(best, (vote, raw, fit, params))
+        upd, state = opt.update(jax.tree.map(lambda x: -x, grad), state, params)
+        params = tuple(_project_params(p) for p in optax.apply_updates(params, upd))
+        return (params, state, best), None
+
+    v0, (r0, f0) = evaluate(params)
+    carry = (params, opt.init(params), (v0, r0, f0, params))
+    (params, _, best), _ = jax.lax.scan(step, carry, None, length=config.steps)
+    vl, (rl, fl) = evaluate(params)
+    vote, raw, fit, bp = keep_best(best, (vl, rl, fl, params))
+    return _from_params(bp[0], g0, length), _from_params(bp[1], a0, length), raw, fit, vote
+
+
+@partial(jax.jit, static_argnames=("predict", "w_fit", "w_task", "config"))
+def _refine_batch(grasp, action, keys, P, Msk, length, mass, norm, predict, w_fit, w_task, config):
+    one = lambda g, a, k: _path(g, a, k, P, Msk, length, mass, norm, predict, w_fit, w_task, config)  # noqa: E731
+    return jax.vmap(one)(grasp, action, keys)
+
+
+def refine(grasp: pt.Superquadric, action: pt.Superquadric, mass: float, predict: Callable[[jax.Array], jax.Array],
+           points: np.ndarray, mask: np.ndarray, key: jax.Array, *, weights: tuple[float, float],
+           task_range: tuple[float, float], fit_range: tuple[float, float],
+           config: GradientConfig = GradientConfig()) -> RefinedCandidates:
+    """Refine ``k`` candidate pairs (batched SQs ``(k,)``, cloud frame) by gradient ascent on the vote.
+
+    Args:
+      predict: the task function's ``features (..., 31) -> raw (...)`` (JAX, differentiable).
+        Pass the same object every call: it is a static argument of one compiled program.
+      points, mask: ``(n, 3)`` m / ``(n,)`` the cloud used for the fit term.
+      weights: ``(w_fit, w_task)``; task_range / fit_range: ``(min, max)`` of the random
+        candidates' task outputs / fit scores, the vote's normalisation.
+    Returns:
+      The refined pairs, each the best iterate (by vote) along its own path, never worse
+      than its start.
+    """
+    w_fit, w_task = (float(w) for w in weights)
+    pts = np.asarray(points, np.float64)
+    msk = np.asarray(mask, np.float64)
+    length = float(np.ptp(pts[msk > 0], axis=0).max() * 0.1 + 1e-6)
+    t_lo, t_hi = (float(v) for v in task_range)
+    f_lo, f_hi = (float(v) for v in fit_range)
+    norm = jnp.asarray([t_lo, max(t_hi - t_lo, 1e-12), f_lo, max(f_hi - f_lo, 1e-12)])
+    keys = jax.random.split(key, grasp.scale.shape[0])
+    g, a, raw, fit, vote = _refine_batch(grasp, action, keys, jnp.asarray(pts), jnp.asarray(msk),
+                                         jnp.asarray(length), jnp.asarray(mass, jnp.float64), norm,
+                                         _static(predict), w_fit, w_task, config)
+    return RefinedCandidates(g, a, np.asarray(raw), np.asarray(fit), np.asarray(vote))

@@ -1,0 +1,259 @@
+"""Projection: assess a tool's point cloud for a task (METHOD.md 8-9).
+
+``project(cloud, task, mass)`` plants seeds, fits an SQ to every seeded cloud in one
+batched call, builds every candidate p-tool (ordered pairs with the action part's
+alternative orientations, plus single-part p-tools), scores them all with the task
+function in one batched call and picks the best by a normalised weighted vote of fit
+and task scores. ``mode="gradient"`` then refines the best candidates by gradient
+ascent on the same vote. ``project_tasks`` shares the seeding and fitting between tasks.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import ptool_jax as pt
+
+from ._candidates import CandidateSet, build_candidates
+from ._gradient import GradientConfig, refine
+from ._seeding import SeedConfig, seed_regions
+from ._task_functions import TASK_NAMES, TaskFunctionLike, resolve_task_function
+
+__all__ = ["Alternative", "ProjectionResult", "project", "project_tasks", "MODES", "MAX_WORK_POINTS"]
+
+MODES = ("random", "gradient")
+#: Clouds with more points are randomly subsampled to this many for seeding and scoring
+#: (the fitter uses at most 1000 points per seeded cloud anyway).
+MAX_WORK_POINTS = 4000
+
+
+class Alternative(NamedTuple):
+    """A runner-up candidate."""
+
+    vector: np.ndarray  # (25,) p-tool
+    score: float  # raw task output
+    category: int  # 1..4
+    fit_score: float  # m
+    vote: float
+
+
+class ProjectionResult(NamedTuple):
+    """The assessment of one tool for one task. Lengths m, mass kg, cloud frame unless said."""
+
+    task: str
+    category: int  # 1 (no good) .. 4 (very good)
+    score: float  # the task function's raw output for the best p-tool
+    vote: float  # its normalised weighted vote
+    fit_score: float  # m, D(P, S_g u S_a) + D(S_g u S_a, P) on the cloud
+    ptool: pt.PTool  # the best p-tool; .rotation / .translation place it on the cloud
+    vector: np.ndarray  # (25,)
+    grasp_sq: pt.Superquadric  # placed on the input cloud
+    action_sq: pt.Superquadric
+    single_part: bool  # one SQ used as grasp and action
+    grasp_indices: np.ndarray  # indices of the input cloud's points on the grasp part
+    action_indices: np.ndarray  # ... on the action part (== grasp_indices for a single part)
+    pose: np.ndarray  # (4, 4) cloud frame -> task frame: the tool held as the task needs
+    mass: float
+    com: np.ndarray  # (3,) centre of mass, cloud frame
+    inertia: np.ndarray  # (3, 3) kg m^2 about the centre of mass, cloud frame axes
+    alternatives: list[Alternative]  # the next best candidates, best first
+    mode: str
+    n_candidates: int
+    seconds: dict[str, float]  # per stage (seeding+fitting is shared between tasks)
+
+
+def _check_inputs(cloud, mass, mode, weights, n_seeds, n_radii):
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    try:
+        m = float(mass)
+    except (TypeError, ValueError):
+        raise ValueError(f"mass must be a positive number of kilograms, got {mass!r}") from None
+    if not (np.isfinite(m) and m > 0):
+        raise ValueError(f"mass must be a positive number of kilograms, got {mass!r}")
+    w = tuple(float(x) for x in weights)
+    if len(w) != 2 or min(w) < 0 or sum(w) <= 0:
+        raise ValueError(f"weights are (fit, task), non-negative and not both 0; got {weights!r}")
+    if int(n_seeds) < 1 or int(n_radii) < 1:
+        raise ValueError(f"need n_seeds >= 1 and n_radii >= 1, got {n_seeds}, {n_radii}")
+    if isinstance(cloud, pt.PointCloud):
+        pts = pt.validate_points(cloud.points, path=cloud.path)
+    elif isinstance(cloud, (str, bytes)) or hasattr(cloud, "__fspath__"):
+        pts = pt.load_cloud(cloud, estimate_normals=False).points
+    else:
+        pts = pt.validate_points(cloud)
+    return pts, m, w
+
+
+def _vote(fit: np.ndarray, raw: np.ndarray, weights: tuple[float, float]) -> np.ndarray:
+    """Normalised weighted vote: ``w_fit * (1 - fit_n) + w_task * task_n``, both in [0, 1]."""
+    f = (fit - fit.min()) / max(np.ptp(fit), 1e-12)
+    t = (raw - raw.min()) / max(np.ptp(raw), 1e-12)
+    return weights[0] * (1.0 - f) + weights[1] * t
+
+
+def _regions_on_cloud(points: np.ndarray, grasp: pt.Superquadric, action: pt.Superquadric, single: bool,
+                      key: jax.Array) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the cloud points nearest to each part (points far from both are left out)."""
+    kg, ka = jax.random.split(key)
+    Sg = np.asarray(pt.sample_surface(grasp, kg, 512).points)
+    Sa = np.asarray(pt.sample_surface(action, ka, 512).points)
+
+    def nearest(S):
+        out = np.empty(len(points))
+        for s in range(0, len(points), 8192):
+            blk = points[s:s + 8192]
+            out[s:s + 8192] = np.sqrt(((blk[:, None, :] - S[None]) ** 2).sum(-1).min(1))
+        return out
+
+    dg, da = nearest(Sg), nearest(Sa)
+    d = np.minimum(dg, da)
+    near = d <= max(3.0 * np.median(d), 0.005)
+    if single:
+        idx = np.flatnonzero(near)
+        return idx, idx
+    return np.flatnonzero(near & (dg <= da)), np.flatnonzero(near & (da < dg))
+
+
+def _task_pose(vector: np.ndarray, rotation: np.ndarray, translation: np.ndarray, task: str) -> np.ndarray:
+    """``(4, 4)`` cloud -> task frame (grasp centre at the origin, action part as the task needs)."""
+    from sims_mjx import task_rotation
+
+    Rt = np.asarray(task_rotation(vector, task))
+    R = Rt @ np.asarray(rotation).T
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = -R @ np.asarray(translation)
+    return T
+
+
+class _Shared(NamedTuple):
+    """Seeding and fitting, shared by all tasks of one cloud."""
+
+    points: np.ndarray  # the input cloud
+    work: np.ndarray  # the subsampled working cloud
+    candidates: CandidateSet
+    seconds: dict[str, float]
+
+
+def _prepare(points: np.ndarray, mass: float, seeds: SeedConfig, key: jax.Array, fit_config: pt.FitConfig,
+             max_pairs: int, progress: bool) -> _Shared:
+    k_sub, k_seed, k_fit, k_cand = jax.random.split(key, 4)
+    rng = np.random.default_rng(np.asarray(jax.random.randint(k_sub, (2,), 0, 2**31 - 1)))
+    work = points if len(points) <= MAX_WORK_POINTS else points[rng.choice(len(points), MAX_WORK_POINTS, False)]
+    if len(work) < seeds.min_points:
+        raise pt.CloudError(f"the cloud has {len(work)} points; projection needs at least {seeds.min_points} "
+                            "to plant seeds")
+    t0 = time.perf_counter()
+    regions, _, _ = seed_regions(work, np.random.default_rng(np.asarray(jax.random.randint(k_seed, (2,), 0, 2**31 - 1))),
+                                 seeds)
+    fits = pt.fit_superquadrics([work[r] for r in regions], k_fit, fit_config, progress=progress)
+    t1 = time.perf_counter()
+    cands = build_candidates(work, regions, fits, mass, k_cand, max_pairs=max_pairs)
+    t2 = time.perf_counter()
+    return _Shared(points, work, cands, {"seed_and_fit": t1 - t0, "candidates": t2 - t1})
+
+
+def _assess(shared: _Shared, task: str | TaskFunctionLike, mass: float, weights: tuple[float, float], mode: str,
+            key: jax.Array, top_k: int, gradient: GradientConfig) -> ProjectionResult:
+    name, tf = resolve_task_function(task)
+    c = shared.candidates
+    t0 = time.perf_counter()
+    raw = np.asarray(tf.predict(jnp.asarray(c.features)), np.float64)
+    if raw.shape != (len(c.fit),) or not np.all(np.isfinite(raw)):
+        raise RuntimeError(f"task function {name!r} returned shape {raw.shape} / non-finite values for "
+                           f"{len(c.fit)} candidates")
+    vote = _vote(c.fit, raw, weights)
+    order = np.argsort(-vote, kind="stable")
+    t1 = time.perf_counter()
+    best = int(order[0])
+    g_sq = jax.tree.map(lambda v: v[c.grasp[best]], c.sqs)
+    a_sq = jax.tree.map(lambda v: v[c.action[best], c.orientation[best]], jax.vmap(pt.alternative_orientations)(c.sqs))
+    best_raw, best_fit, best_vote = float(raw[best]), float(c.fit[best]), float(vote[best])
+    single = bool(c.grasp[best] == c.action[best])
+    if mode == "gradient" and np.any(c.grasp != c.action):
+        k = order[c.grasp[order] != c.action[order]][: gradient.top_k]  # two-part candidates
+        alts = jax.vmap(pt.alternative_orientations)(c.sqs)
+        G = jax.tree.map(lambda v: v[c.grasp[k]], c.sqs)
+        A = jax.tree.map(lambda v: v[c.action[k], c.orientation[k]], alts)
+        mask = np.ones(len(c.points))
+        ref = refine(G, A, mass, tf.predict, c.points, mask, key, weights=weights,
+                     task_range=(raw.min(), raw.max()), fit_range=(c.fit.min(), c.fit.max()), config=gradient)
+        j = int(np.argmax(ref.vote))
+        if ref.vote[j] > best_vote:
+            g_sq = jax.tree.map(lambda v: v[j], ref.grasp)
+            a_sq = jax.tree.map(lambda v: v[j], ref.action)
+            best_raw, best_fit, best_vote = float(ref.raw[j]), float(ref.fit[j]), float(ref.vote[j])
+            single = False
+    t2 = time.perf_counter()
+    ptool = pt.PTool.from_superquadrics(g_sq, a_sq, mass)
+    if single:
+        ptool = pt.PTool.from_superquadrics(g_sq, a_sq.replace(centre=g_sq.centre), mass)
+    vector = np.asarray(ptool.to_vector())
+    mp = ptool.mass_properties()
+    R, t = np.asarray(ptool.rotation), np.asarray(ptool.translation)
+    gi, ai = _regions_on_cloud(shared.points, g_sq, a_sq, single, key)
+    alternatives = [
+        Alternative(c.vectors[i], float(raw[i]), int(tf.category(raw[i])), float(c.fit[i]), float(vote[i]))
+        for i in order[1: top_k + 1]
+    ]
+    seconds = dict(shared.seconds, task_function=t1 - t0, refine=t2 - t1, total=0.0)
+    seconds["total"] = sum(seconds.values())
+    return ProjectionResult(
+        task=name, category=int(tf.category(best_raw)), score=best_raw, vote=best_vote, fit_score=best_fit,
+        ptool=ptool, vector=vector, grasp_sq=g_sq, action_sq=a_sq, single_part=single, grasp_indices=gi,
+        action_indices=ai, pose=_task_pose(vector, R, t, name) if name in TASK_NAMES else np.eye(4),
+        mass=mass, com=R @ np.asarray(mp.com) + t, inertia=R @ np.asarray(mp.inertia) @ R.T,
+        alternatives=alternatives, mode=mode, n_candidates=len(c.fit), seconds=seconds,
+    )
+
+
+def project_tasks(cloud, tasks: Sequence[str | TaskFunctionLike], mass: float, *, n_seeds: int = 20,
+                  n_radii: int = 10, weights: tuple[float, float] = (1.0, 1.0), mode: str = "random",
+                  seed: int = 0, top_k: int = 5, max_pairs: int = 2000,
+                  fit_config: pt.FitConfig = pt.FitConfig(), gradient: GradientConfig = GradientConfig(),
+                  progress: bool = False) -> list[ProjectionResult]:
+    """Assess one tool for several tasks, seeding and fitting it once. See :func:`project`."""
+    points, m, w = _check_inputs(cloud, mass, mode, weights, n_seeds, n_radii)
+    resolved = [resolve_task_function(t) for t in tasks]  # fail fast on a bad task name
+    if not resolved:
+        raise ValueError("no task given")
+    key = jax.random.key(int(seed))
+    k_prep, k_task = jax.random.split(key)
+    shared = _prepare(points, m, SeedConfig(n_seeds=int(n_seeds), n_radii=int(n_radii)), k_prep, fit_config,
+                      max_pairs, progress)
+    return [_assess(shared, tf, m, w, mode, jax.random.fold_in(k_task, i), top_k, gradient)
+            for i, (_, tf) in enumerate(resolved)]
+
+
+def project(cloud, task: str | TaskFunctionLike, mass: float, n_seeds: int = 20, n_radii: int = 10,
+            weights: tuple[float, float] = (1.0, 1.0), mode: str = "random", seed: int = 0,
+            **kwargs) -> ProjectionResult:
+    """Assess a tool for a task from its point cloud and mass (METHOD.md 8).
+
+    Args:
+      cloud: ``(N, 3)`` points in metres (cloud frame), a :class:`ptool_jax.PointCloud`
+        or a path to a cloud/mesh file. No segmentation needed.
+      task: a task name (``hammering_nail``, ``lifting_pancake``, ``rolling_dough``,
+        ``cutting_lasagna``, ``scooping_grains``: loads the shipped task function) or a
+        task-function object (``predict``, ``category``).
+      mass: the tool's mass in kg (> 0).
+      n_seeds, n_radii: seeds and sphere radii per seed (20 x 10 = 200 seeded clouds).
+      weights: ``(w_fit, w_task)`` of the vote; ``(1, 0)`` is the "only fitting" ablation.
+      mode: ``"random"`` (the paper) or ``"gradient"`` (refine the best candidates by
+        gradient ascent on the vote, :mod:`project._gradient`).
+      seed: all randomness derives from it: equal seeds give equal results.
+      kwargs: ``top_k`` alternatives to report, ``max_pairs``, ``fit_config``, ``gradient``
+        (a :class:`GradientConfig`), ``progress``.
+    Returns:
+      A :class:`ProjectionResult`.
+    Raises:
+      ValueError / ptool_jax.CloudError: bad cloud, mass, task, mode or weights.
+    """
+    return project_tasks(cloud, [task], mass, n_seeds=n_seeds, n_radii=n_radii, weights=weights, mode=mode,
+                         seed=seed, **kwargs)[0]

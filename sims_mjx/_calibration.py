@@ -1,0 +1,74 @@
+"""Category thresholds: fitted on ToolWeb (TASKS.md, Calibration), saved with the code, versioned.
+
+A tool's category is that of its best p-tool (the max output over its p-tools); the
+three thresholds of a task are chosen to maximise the fraction of ToolWeb tools whose
+category matches the target (human labels for hammering, lifting and scooping; for
+rolling and cutting the categories the authors' Gazebo outputs imply with the original
+thresholds). ``calibration.json`` next to this module holds the result; a task without
+an entry falls back to its module's provisional ``THRESHOLDS``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["CALIBRATION_FILE", "thresholds", "fit_thresholds", "best_per_tool"]
+
+CALIBRATION_FILE = Path(__file__).with_name("calibration.json")
+
+
+def thresholds(task: str) -> tuple[float, float, float]:
+    """The calibrated thresholds of ``task`` (or the task module's provisional ones)."""
+    if CALIBRATION_FILE.is_file():
+        entry = json.loads(CALIBRATION_FILE.read_text()).get("tasks", {}).get(task)
+        if entry is not None:
+            return tuple(float(x) for x in entry["thresholds"])  # type: ignore[return-value]
+    from .tasks import get_task
+
+    return tuple(get_task(task).THRESHOLDS)  # type: ignore[return-value]
+
+
+def best_per_tool(outputs: np.ndarray, tool_index: np.ndarray, n_tools: int) -> np.ndarray:
+    """``(n_tools,)`` max output over each tool's p-tools (NaN = failed runs ignored; NaN if all failed)."""
+    best = np.full(n_tools, -np.inf)
+    o = np.where(np.isfinite(outputs), outputs, -np.inf)
+    np.maximum.at(best, tool_index, o)
+    return np.where(np.isfinite(best), best, np.nan)
+
+
+def fit_thresholds(best: np.ndarray, target: np.ndarray, grid: int = 48) -> tuple[tuple[float, float, float], float]:
+    """Thresholds ``t1 <= t2 <= t3`` maximising the accuracy of ``categorize(best)`` vs ``target``.
+
+    Candidates are midpoints between the sorted distinct outputs (thinned to ``grid``
+    quantiles, plus both ends); ties go to the widest margins (the median candidate
+    among the best). Tools with a NaN output or no target (0) are ignored.
+    Returns ``(thresholds, accuracy)``.
+    """
+    b = np.asarray(best, float)
+    t = np.asarray(target, int)
+    ok = np.isfinite(b) & (t >= 1)
+    b, t = b[ok], t[ok]
+    if len(b) == 0:
+        raise ValueError("no tool has both an output and a target category")
+    u = np.unique(b)
+    mids = (u[1:] + u[:-1]) / 2 if len(u) > 1 else u
+    cand = np.unique(np.concatenate([[u[0] - 1e-9, u[-1] + 1e-9],
+                                     np.quantile(mids, np.linspace(0, 1, min(grid, len(mids))))]))
+    # category of each tool for each threshold position: below[k, i] = b_i >= cand[k]
+    above = (b[None, :] >= cand[:, None])
+    best_acc, best_sets = -1.0, []
+    K = len(cand)
+    for i in range(K):
+        for j in range(i, K):
+            c12 = 1 + above[i].astype(int) + above[j]
+            for k in range(j, K):
+                acc = float(np.mean(c12 + above[k] == t))
+                if acc > best_acc + 1e-12:
+                    best_acc, best_sets = acc, [(i, j, k)]
+                elif abs(acc - best_acc) <= 1e-12:
+                    best_sets.append((i, j, k))
+    i, j, k = best_sets[len(best_sets) // 2]
+    return (float(cand[i]), float(cand[j]), float(cand[k])), best_acc

@@ -1,0 +1,299 @@
+"""scooping_grains: sweep the tool through loose grains in a box (TASKS.md, scooping_grains).
+
+Scene (world frame, metres; box floor at ``z = 0``, box centred on ``x = y = 0``):
+
+- An open box, inner ``BOX_INNER`` (0.23 m square), walls ``BOX_WALL_HEIGHT`` high, and
+  ``N_GRAINS`` loose spheres (radius ``GRAIN_RADIUS`` 14.5 mm, ``GRAIN_MASS``, free
+  joints). Grains start at rest in a packing computed once per process
+  (:func:`settled_grains`: a jittered lattice with the fixed ``GRAIN_SEED``, settled for
+  ``SETTLE_STEPS`` in the box alone), so every run and tool meets the same pile.
+- Contacts only grain<->grain, grain<->box, grain<->tool (contype/conaffinity bits):
+  the tool passes through the box, which keeps the scene cheap and the placement
+  simple. Solver: ``SOLVER`` x ``SOLVER_ITERATIONS`` (measured on the 2-core CPU, see
+  the report in the tests).
+- Tool: on the elbow, a revolute joint about world y. The task frame (action axis up,
+  grasp->action along +x) is used as is: the grasp centre is ``ELBOW_ARM`` (0.1 m) in +x
+  of the elbow, the tool horizontal, the action part's opening up. The elbow sits at
+  ``x = ELBOW_X`` and at the height that puts the action centre ``ACTION_DEPTH`` above
+  the box floor after the 90 degree swing, so every tool's head goes through the pile.
+  A ground plane around the box catches spilled grains.
+
+Motion (open loop): a position servo (``SERVO_KP``, ``SERVO_KV``, torque limit
+``SERVO_TORQUE``) follows a fixed ramp: down (+y rotation, which swings +x to -z) at
+``SWING_RATE`` (1 rad/s) through 90 degrees, hold ``HOLD_BOTTOM`` (0.1 s), back up at
+1 rad/s to 0, then hold for the rest of the run (0.66 s) so loose grains settle or fall off. On the way down
+the head goes in back first; on the way up it moves opening first and scoops.
+
+Measurement: the number of grains whose *centre* is at least ``ABOVE_BOTTOM`` (15 mm)
+above the bottom of the action part (a site at its lowest point, read through a
+``framepos`` sensor) and within ``catch radius`` (the action part's horizontal reach
+plus a grain radius, stored as the size of the ``catch`` site) of it horizontally, at
+the end. Fails on NaN / an auto-reset (the clock sensor goes back), a blow-up (a grain
+beyond ``BLOWUP_DISTANCE`` of the box or faster than ``BLOWUP_SPEED``), or no grain moved
+by ``CONTACT_DEPTH`` ("no contact").
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import mujoco
+import numpy as np
+
+from .._geometry import attach_tool
+from .._types import Measurement, ToolGeometry
+
+__all__ = [
+    "NAME",
+    "N_TOOL_GEOMS",
+    "TIMESTEP",
+    "N_STEPS",
+    "RECORD_EVERY",
+    "THRESHOLDS",
+    "N_GRAINS",
+    "settled_grains",
+    "build_spec",
+    "controls",
+    "elbow_target",
+    "measure",
+]
+
+# ----------------------------------------------------------------------------- constants
+NAME = "scooping_grains"
+#: 24 slots: a single-part bowl is a shell of 12 staves (2 rings of 6), a ladle's head 6.
+N_TOOL_GEOMS = 24
+TIMESTEP = 0.002  # s
+N_STEPS = 1900  # 3.8 s
+RECORD_EVERY = 50
+#: Provisional category thresholds in grains (the original's: 1 / 3 / 5).
+THRESHOLDS = (1.0, 3.0, 5.0)
+
+GRAVITY = -9.8  # m/s^2
+BOX_INNER = 0.23  # m, square
+BOX_WALL_HEIGHT = 0.10  # m
+BOX_WALL_THICKNESS = 0.01  # m
+BOX_FRICTION = 1.0  # (original 2000; MuJoCo takes the pair's max, so grains would stick)
+N_GRAINS = 100
+GRAIN_RADIUS = 0.0145  # m
+GRAIN_MASS = 1e-4  # kg
+GRAIN_FRICTION = 0.1
+GRAIN_SEED = 20250612
+GRAIN_LATTICE = (7, 7)  # grains per layer (x, y)
+SETTLE_STEPS = 500  # steps of TIMESTEP to settle the pile once
+TOOL_FRICTION = 0.5
+#: Every contact is frictionless (condim 1). With the original's grain friction 0.1
+#: (condim 3) CG x 10, CG x 30 and Newton x 3-10 all let the settled pile of 0.1 g grains
+#: sink through the floor and explode within 0.1 s; only PGS converged, and MJX has no
+#: PGS. Frictionless grains still rest in a concave head and slide off a flat blade.
+CONDIM = 1
+SOLVER = mujoco.mjtSolver.mjSOL_CG
+SOLVER_ITERATIONS = 10
+ELBOW_ARM = 0.10  # m, elbow -> grasp centre along +x
+ELBOW_X = -0.09  # m
+#: m: the action centre's height above the floor at the bottom of the swing (the pile
+#: is two layers, ~45 mm, deep); the tool may dip below the floor (it does not collide
+#: with the box).
+ACTION_DEPTH = 0.025
+SWING_RATE = 1.0  # rad/s
+SWING_ANGLE = np.pi / 2  # rad
+HOLD_BOTTOM = 0.1  # s
+SERVO_KP = 300.0  # N m/rad
+SERVO_KV = 10.0  # N m s/rad (explicit, not a damping ratio: the same for every tool)
+SERVO_TORQUE = 50.0  # N m
+ABOVE_BOTTOM = 0.015  # m
+CONTACT_DEPTH = 0.005  # m
+BLOWUP_DISTANCE = 2.0  # m
+BLOWUP_SPEED = 20.0  # m/s
+
+_GRAIN_BIT, _BOX_BIT, _TOOL_BIT = 1, 2, 4
+_ELBOW = "elbow"
+_TOOL_BODY = "tool"
+
+
+def _add_options(spec: mujoco.MjSpec) -> None:
+    opt = spec.option
+    opt.timestep = TIMESTEP
+    opt.gravity = [0.0, 0.0, GRAVITY]
+    opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    opt.solver = SOLVER
+    opt.iterations = SOLVER_ITERATIONS
+    opt.ls_iterations = 6
+    opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+
+
+def _add_box(spec: mujoco.MjSpec) -> None:
+    """Floor and four walls; they collide with grains only."""
+    h, t, w = BOX_WALL_HEIGHT, BOX_WALL_THICKNESS, BOX_INNER / 2
+    kw = dict(contype=_BOX_BIT, conaffinity=_GRAIN_BIT, condim=CONDIM, friction=[BOX_FRICTION, 0.005, 0.0001],
+              rgba=[0.6, 0.4, 0.3, 0.4])
+    wb = spec.worldbody
+    wb.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[2.0, 2.0, 0.1], pos=[0, 0, -t], **kw)
+    wb.add_geom(name="box_floor", type=mujoco.mjtGeom.mjGEOM_BOX, size=[w + t, w + t, t / 2], pos=[0, 0, -t / 2], **kw)
+    for name, pos, size in (("box_xn", [-w - t / 2, 0, h / 2], [t / 2, w + t, h / 2]),
+                            ("box_xp", [w + t / 2, 0, h / 2], [t / 2, w + t, h / 2]),
+                            ("box_yn", [0, -w - t / 2, h / 2], [w, t / 2, h / 2]),
+                            ("box_yp", [0, w + t / 2, h / 2], [w, t / 2, h / 2])):
+        wb.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=size, pos=pos, **kw)
+
+
+def _add_grains(spec: mujoco.MjSpec, positions: np.ndarray) -> None:
+    for k, p in enumerate(positions):
+        b = spec.worldbody.add_body(name=f"grain_{k}", pos=list(p))
+        b.add_freejoint(name=f"grain_{k}")
+        b.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[GRAIN_RADIUS, 0, 0], mass=GRAIN_MASS,
+                   contype=_GRAIN_BIT, conaffinity=_GRAIN_BIT | _BOX_BIT | _TOOL_BIT, condim=CONDIM,
+                   friction=[GRAIN_FRICTION, 0.005, 0.0001], rgba=[0.9, 0.9, 0.3, 1])
+
+
+def _lattice() -> np.ndarray:
+    """``(N_GRAINS, 3)`` jittered lattice start of the settling run (fixed seed).
+
+    Even layers ``nx x ny`` grains, odd layers ``(nx-1) x (ny-1)`` in the hollows; the
+    jitter is small enough that no two grains overlap."""
+    nx, ny = GRAIN_LATTICE
+    pitch = BOX_INNER / max(nx, ny)
+    rng = np.random.default_rng(GRAIN_SEED)
+    pts: list[list[float]] = []
+    layer = 0
+    while len(pts) < N_GRAINS:
+        odd = layer % 2
+        for i in range(nx - odd):
+            for j in range(ny - odd):
+                if len(pts) < N_GRAINS:
+                    pts.append([-BOX_INNER / 2 + (i + 0.5 + 0.5 * odd) * pitch,
+                                -BOX_INNER / 2 + (j + 0.5 + 0.5 * odd) * pitch,
+                                GRAIN_RADIUS * 1.05 + layer * 2.1 * GRAIN_RADIUS])
+        layer += 1
+    out = np.array(pts)
+    gap = pitch - 2 * GRAIN_RADIUS
+    out[:, :2] += rng.uniform(-0.45, 0.45, size=(N_GRAINS, 2)) * gap
+    return out
+
+
+@lru_cache(maxsize=1)
+def settled_grains() -> np.ndarray:
+    """``(N_GRAINS, 3)`` m: grain centres of the settled pile (computed once per process)."""
+    spec = mujoco.MjSpec()
+    _add_options(spec)
+    _add_box(spec)
+    _add_grains(spec, _lattice())
+    m = spec.compile()
+    d = mujoco.MjData(m)
+    for _ in range(SETTLE_STEPS):
+        mujoco.mj_step(m, d)
+    pos = d.qpos.reshape(N_GRAINS, 7)[:, :3].copy()
+    if not np.isfinite(pos).all() or np.abs(pos[:, :2]).max() > BOX_INNER / 2:
+        raise RuntimeError("the grain pile did not settle inside the box; check the grain constants")
+    pos.flags.writeable = False
+    return pos
+
+
+def _rotvec_quat(rv: np.ndarray) -> np.ndarray:
+    angle = float(np.linalg.norm(rv))
+    if angle < 1e-12:
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    return np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * np.asarray(rv, float) / angle])
+
+
+def _action_bottom(tool: ToolGeometry) -> tuple[np.ndarray, float]:
+    """Lowest point of the action part (task frame, below its centre) and its horizontal reach (m)."""
+    sel = np.asarray(tool.active, bool) & (np.asarray(tool.part) == 1)
+    if not sel.any():
+        sel = np.asarray(tool.active, bool)
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for k in np.flatnonzero(sel):
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, np.asarray(tool.quat[k], float))
+        R = R.reshape(3, 3)
+        s = np.asarray(tool.size[k], float)
+        if int(tool.geom_type[k]) == int(mujoco.mjtGeom.mjGEOM_BOX):
+            ext = np.abs(R) @ s
+        elif int(tool.geom_type[k]) == int(mujoco.mjtGeom.mjGEOM_CAPSULE):
+            ext = np.abs(R[:, 2]) * s[1] + s[0]
+        else:
+            ext = np.full(3, s[0])
+        lo, hi = np.minimum(lo, tool.pos[k] - ext), np.maximum(hi, tool.pos[k] + ext)
+    c = np.asarray(tool.action_centre, float)
+    reach = float(max(np.abs(lo[:2] - c[:2]).max(), np.abs(hi[:2] - c[:2]).max()))
+    return np.array([c[0], c[1], lo[2]]), reach
+
+
+def elbow_target(t: np.ndarray) -> np.ndarray:
+    """Elbow angle target (rad, about +y; + swings the tool down) at times ``t`` (s)."""
+    t = np.asarray(t, float)
+    t1 = SWING_ANGLE / SWING_RATE
+    t2 = t1 + HOLD_BOTTOM
+    up = np.clip(SWING_ANGLE - SWING_RATE * (t - t2), 0.0, SWING_ANGLE)
+    return np.where(t < t1, np.clip(SWING_RATE * t, 0.0, SWING_ANGLE), np.where(t < t2, SWING_ANGLE, up))
+
+
+def build_spec(tool: ToolGeometry, perturbation: np.ndarray | None = None) -> mujoco.MjSpec:
+    """The whole scene for one tool as an uncompiled ``mujoco.MjSpec``.
+
+    Args:
+      tool: ``N_TOOL_GEOMS`` primitives in the scooping_grains task frame.
+      perturbation: ``(6,)`` tool pose offset ``(dx, dy, dz m, rx, ry, rz rad)`` relative
+        to the elbow (rotation vector about the grasp centre), ``None`` = zeros.
+    """
+    if len(tool.geom_type) != N_TOOL_GEOMS:
+        raise ValueError(f"{NAME} needs a ToolGeometry with {N_TOOL_GEOMS} geoms, got {len(tool.geom_type)}")
+    p = np.zeros(6) if perturbation is None else np.asarray(perturbation, float)
+    if p.shape != (6,):
+        raise ValueError(f"perturbation must have shape (6,), got {p.shape}")
+    spec = mujoco.MjSpec()
+    spec.modelname = NAME
+    _add_options(spec)
+    _add_box(spec)
+    _add_grains(spec, settled_grains())
+
+    reach_x = ELBOW_ARM + float(tool.action_centre[0])
+    elbow = spec.worldbody.add_body(name=_ELBOW, pos=[ELBOW_X, 0.0, ACTION_DEPTH + reach_x])
+    elbow.add_joint(name=_ELBOW, type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0.0, 1.0, 0.0])
+    elbow.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.01, 0, 0], mass=0.05, contype=0, conaffinity=0,
+                   rgba=[0.3, 0.3, 0.3, 1])
+    body = attach_tool(elbow, tool, name=_TOOL_BODY, pos=[ELBOW_ARM + p[0], p[1], p[2]], quat=_rotvec_quat(p[3:]),
+                       contype=_TOOL_BIT, conaffinity=0, friction=(TOOL_FRICTION, 0.005, 0.0001),
+                       condim=CONDIM)
+    bottom, reach = _action_bottom(tool)
+    body.add_site(name="action_bottom", pos=list(bottom), size=[0.005, 0, 0])
+    body.add_site(name="catch", pos=list(bottom), size=[reach + GRAIN_RADIUS, 0, 0], rgba=[0, 0, 0, 0])
+    spec.add_sensor(name="action_bottom", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_SITE,
+                    objname="action_bottom")
+    spec.add_sensor(name="clock", type=mujoco.mjtSensor.mjSENS_CLOCK)
+
+    act = spec.add_actuator(name="elbow", target=_ELBOW, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+    act.set_to_position(kp=SERVO_KP, kv=SERVO_KV)
+    act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    act.forcerange = [-SERVO_TORQUE, SERVO_TORQUE]
+    return spec
+
+
+def controls(model: mujoco.MjModel) -> np.ndarray:
+    """``(N_STEPS, 1)`` elbow angle targets (rad)."""
+    if model.nu != 1:
+        raise ValueError(f"{NAME} model must have 1 actuator (elbow), got nu={model.nu}")
+    return elbow_target((np.arange(N_STEPS) + 1) * TIMESTEP)[:, None]
+
+
+def measure(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarray) -> Measurement:
+    """Grains held at the end, from ``qpos (T, nq)``, ``qvel (T, nv)``, ``sensordata (T, nsensordata)``."""
+    qpos, qvel, sensordata = (np.asarray(a, float) for a in (qpos, qvel, sensordata))
+    if not (np.isfinite(qpos).all() and np.isfinite(qvel).all() and np.isfinite(sensordata).all()):
+        return Measurement(float("nan"), True, "nan")
+    clock = sensordata[:, model.sensor("clock").adr[0]]
+    if len(clock) > 1 and np.any(np.diff(clock) <= 0):
+        return Measurement(float("nan"), True, "nan")
+    qa = np.array([model.joint(f"grain_{k}").qposadr[0] for k in range(N_GRAINS)])
+    va = np.array([model.joint(f"grain_{k}").dofadr[0] for k in range(N_GRAINS)])
+    centres = qpos[:, qa[:, None] + np.arange(3)]  # (T, N, 3)
+    speeds = np.linalg.norm(qvel[:, va[:, None] + np.arange(3)], axis=2)
+    if np.abs(centres).max() > BLOWUP_DISTANCE or speeds.max() > BLOWUP_SPEED:
+        return Measurement(float("nan"), True, "blow-up")
+    if np.linalg.norm(centres - centres[0], axis=2).max() < CONTACT_DEPTH:
+        return Measurement(float("nan"), True, "no contact")
+    sa = model.sensor("action_bottom").adr[0]
+    bottom = sensordata[-1, sa:sa + 3]
+    radius = float(model.site("catch").size[0])
+    c = centres[-1]
+    held = (c[:, 2] >= bottom[2] + ABOVE_BOTTOM) & (np.linalg.norm(c[:, :2] - bottom[:2], axis=1) <= radius)
+    return Measurement(float(held.sum()), False, "")

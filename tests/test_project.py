@@ -1,0 +1,213 @@
+"""Projection: seeding, candidate scoring, the vote, gradient refinement, input checks, datasets."""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ptool_jax as pt
+import project
+from project import _candidates as C
+
+HANDLE = pt.Superquadric.create(scale=(0.015, 0.015, 0.12), shape=(0.5, 1.0))
+HEAD = pt.Superquadric.create(scale=(0.02, 0.02, 0.05), shape=(0.3, 0.3), euler_zyz=(0.0, np.pi / 2, 0.0),
+                              centre=(0.0, 0.0, 0.14))
+SMALL = dict(n_seeds=6, n_radii=4)  # 24 seeded clouds: enough for a two-part tool, quick to fit
+
+
+def _cloud(seed=0, n=800):
+    k1, k2 = jax.random.split(jax.random.key(seed))
+    return np.concatenate([np.asarray(pt.sample_surface(HANDLE, k1, n).points),
+                           np.asarray(pt.sample_surface(HEAD, k2, n).points)]), np.repeat([0, 1], n)
+
+
+class ReachTask:
+    """A differentiable stand-in task function: prefers a long grasp->action vector and the
+    mass far from the grasp (so holding the handle beats holding the head)."""
+
+    task = "hammering_nail"
+
+    def predict(self, f):
+        f = jnp.asarray(f)
+        return 10.0 * jnp.linalg.norm(f[..., 18:21], axis=-1) + 20.0 * jnp.linalg.norm(f[..., 25:28], axis=-1)
+
+    def category(self, raw):
+        return int(np.digitize(float(raw), [0.5, 1.5, 2.5]) + 1)
+
+
+@pytest.fixture(scope="module")
+def hammer():
+    return _cloud()
+
+
+@pytest.fixture(scope="module")
+def result(hammer):
+    pts, _ = hammer
+    return project.project(pts, ReachTask(), 0.5, seed=0, **SMALL)
+
+
+def test_seed_regions_are_spheres_with_enough_points():
+    pts, _ = _cloud(n=400)
+    cfg = project.SeedConfig(n_seeds=5, n_radii=3, min_points=50)
+    regions, seeds, radii = project.seed_regions(pts, np.random.default_rng(1), cfg)
+    assert len(regions) == 15 and radii.shape == (5, 3)
+    for k, r in enumerate(regions):
+        s, j = divmod(k, 3)
+        d = np.linalg.norm(pts[r] - pts[seeds[s]], axis=1)
+        assert len(r) >= 50 and d.max() <= radii[s, j] + 1e-12
+        # every point inside the sphere is in the region
+        assert np.sum(np.linalg.norm(pts - pts[seeds[s]], axis=1) <= radii[s, j]) == len(r)
+    again, _, _ = project.seed_regions(pts, np.random.default_rng(1), cfg)
+    assert all(np.array_equal(a, b) for a, b in zip(regions, again))
+
+
+def test_union_fit_prefers_the_pair_that_explains_the_tool():
+    pts, _ = _cloud(n=500)
+    wrong = HEAD.replace(centre=jnp.array([0.0, 0.0, -0.05]))
+    sqs = pt.Superquadric.stack([HANDLE, HEAD, wrong]) if hasattr(pt.Superquadric, "stack") else None
+    from ptool_jax._superquadric import stack
+
+    sqs = stack([HANDLE, HEAD, wrong])
+    mask = jnp.ones(len(pts))
+    d, e = C.distance_table(jnp.asarray(pts), mask, sqs, jax.random.key(0))
+    gi = jnp.array([0, 1, 0, 0, 1])
+    aj = jnp.array([1, 0, 0, 2, 1])
+    s = np.asarray(C.pair_fit_scores(d, e, mask, gi, aj))
+    assert s[0] == pytest.approx(s[1])  # union is symmetric
+    assert s[0] < min(s[2], s[3], s[4])  # the true pair beats a part alone and a wrong pair
+    assert s[0] < 0.01  # a few mm: the sample spacing
+    # the differentiable score used by the gradient mode is the same quantity
+    u = float(project.union_fit(HANDLE, HEAD, jnp.asarray(pts), mask, jax.random.key(1)))
+    assert u == pytest.approx(s[0], rel=0.25)
+
+
+def test_project_finds_handle_and_head(hammer, result):
+    pts, seg = hammer
+    r = result
+    assert not r.single_part
+    # the task prefers holding the handle and acting with the heavy head; regions follow the parts
+    g = np.bincount(seg[r.grasp_indices], minlength=2)
+    a = np.bincount(seg[r.action_indices], minlength=2)
+    assert g[0] > 3 * g[1] and a[1] > 3 * a[0]
+    assert r.category == ReachTask().category(r.score)
+    assert r.fit_score < 0.02
+    np.testing.assert_allclose(r.vector, np.asarray(r.ptool.to_vector()))
+    assert r.mass == 0.5 and r.vector[24] == 0.5
+    # the pose is a rigid transform that puts the grasp centre at the origin
+    R = r.pose[:3, :3]
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-9)
+    np.testing.assert_allclose(r.pose[:3, :3] @ np.asarray(r.grasp_sq.centre) + r.pose[:3, 3], 0, atol=1e-9)
+    # hammering: the action part's z axis ends up along the task's action vector (+x)
+    Ra = R @ np.asarray(r.action_sq.rotation)
+    np.testing.assert_allclose(Ra[:, 2], [1, 0, 0], atol=1e-6)
+    # centre of mass between the parts, on the cloud
+    assert np.all(r.com >= pts.min(0) - 1e-3) and np.all(r.com <= pts.max(0) + 1e-3)
+    assert len(r.alternatives) == 5 and all(a.vote <= r.vote + 1e-12 for a in r.alternatives)
+
+
+def test_project_is_deterministic_and_translation_equivariant(hammer, result):
+    pts, _ = hammer
+    again = project.project(pts, ReachTask(), 0.5, seed=0, **SMALL)
+    np.testing.assert_array_equal(again.vector, result.vector)
+    shift = np.array([0.3, -0.2, 0.1])
+    moved = project.project(pts + shift, ReachTask(), 0.5, seed=0, **SMALL)
+    # the p-tool does not depend on where the tool is (float32 solver: ~1e-4 m); compare
+    # frame-free quantities (a round handle's x/y axes may swap, turning the canonical frame)
+    v, w = moved.vector, result.vector
+    np.testing.assert_allclose(np.sort(v[0:3]), np.sort(w[0:3]), atol=2e-3)
+    np.testing.assert_allclose(np.sort(v[9:12]), np.sort(w[9:12]), atol=2e-3)
+    assert np.linalg.norm(v[18:21]) == pytest.approx(np.linalg.norm(w[18:21]), abs=2e-3)
+    assert moved.score == pytest.approx(result.score, rel=1e-2)
+    np.testing.assert_allclose(moved.com, result.com + shift, atol=2e-3)
+
+
+def test_weights_fit_only_picks_the_best_fit(hammer):
+    pts, _ = hammer
+    r = project.project(pts, ReachTask(), 0.5, seed=0, weights=(1.0, 0.0), **SMALL)
+    assert all(a.fit_score >= r.fit_score - 1e-12 for a in r.alternatives)
+
+
+def test_gradient_mode_never_lowers_the_vote(hammer, result):
+    pts, _ = hammer
+    g = project.project(pts, ReachTask(), 0.5, seed=0, mode="gradient",
+                        gradient=project.GradientConfig(top_k=3, steps=15), **SMALL)
+    assert g.vote >= result.vote - 1e-9
+    assert g.mode == "gradient" and np.isfinite(g.score)
+
+
+def test_objective_gradient_matches_finite_differences():
+    pts, _ = _cloud(n=300)
+    task = ReachTask()
+    P, mask = jnp.asarray(pts), jnp.ones(len(pts))
+
+    def objective(c):
+        a = HEAD.replace(centre=c)
+        raw = task.predict(pt.PTool.from_superquadrics(HANDLE, a, 0.5).features()[None])[0]
+        return raw - 10.0 * project.union_fit(HANDLE, a, P, mask, jax.random.key(0))
+
+    c0 = jnp.asarray(HEAD.centre) + jnp.array([0.003, -0.002, 0.004])
+    g = np.asarray(jax.grad(objective)(c0))
+    eps = 1e-6
+    fd = np.array([(objective(c0.at[i].add(eps)) - objective(c0.at[i].add(-eps))) / (2 * eps) for i in range(3)])
+    np.testing.assert_allclose(g, fd, rtol=0.05, atol=0.05)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(mass=0.0), "mass"), (dict(mass=-1.0), "mass"), (dict(mass=float("nan")), "mass"),
+    (dict(mass=None), "mass"), (dict(task="juggling"), "unknown task"), (dict(mode="annealing"), "mode"),
+    (dict(weights=(0, 0)), "weights"),
+])
+def test_bad_inputs_are_clear_errors(kwargs, match):
+    pts, _ = _cloud(n=200)
+    args = dict(cloud=pts, task=ReachTask(), mass=0.5)
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        project.project(args.pop("cloud"), args.pop("task"), args.pop("mass"), **args)
+
+
+def test_too_small_or_broken_clouds_are_clear_errors():
+    pts, _ = _cloud(n=200)
+    with pytest.raises(pt.CloudError, match="at least"):
+        project.project(pts[:60], ReachTask(), 0.5)
+    bad = pts.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(pt.CloudError):
+        project.project(bad, ReachTask(), 0.5)
+    with pytest.raises(pt.CloudError):
+        project.project("/nonexistent/tool.ply", ReachTask(), 0.5)
+
+
+def test_dataset_and_evaluate_resume(tmp_path):
+    import trimesh
+
+    d = tmp_path / "set"
+    (d / "clouds").mkdir(parents=True)
+    pts, _ = _cloud(n=300)
+    for name, s in (("long", 1.0), ("short", 0.5)):
+        trimesh.PointCloud(pts * np.array([1, 1, s])).export(d / "clouds" / f"{name}.ply")
+    (d / "labels_hammering_nail.csv").write_text("tool,mass_kg,score\nlong,0.5,4\nshort,0.5,1\n")
+    out = tmp_path / "eval"
+    s = project.evaluate(d, out_dir=out, n_seeds=4, progress=False, plots=True, n_radii=3,
+                         task_functions={"hammering_nail": ReachTask()})
+    assert set(s) >= {"overall", "tasks", "baselines"}
+    m = s["tasks"]["hammering_nail"]
+    for k in ("metric1", "accuracy", "balanced_accuracy", "spearman", "selection_hit", "seconds"):
+        assert k in m
+    # the longer tool reaches further: ranked first
+    assert m["tools"]["long"]["score"] > m["tools"]["short"]["score"] and m["selection_hit"]
+    assert (out / "report.md").is_file() and (out / "confusion.png").stat().st_size > 1000
+    assert json.loads((out / "summary.json").read_text())["overall"]["metric1"] == s["overall"]["metric1"]
+    # resume: the per-tool files are reused, not recomputed
+    files = sorted((out / "results").glob("*.json"))
+    stamps = [f.stat().st_mtime_ns for f in files]
+    paths = [d / "clouds" / "long.ply", d / "clouds" / "short.ply"]
+    tf = ReachTask()
+    project.project_dataset(paths, [tf], [0.5, 0.5], tmp_path / "ds", n_seeds=4, n_radii=3, progress=False)
+    st = [f.stat().st_mtime_ns for f in sorted((tmp_path / "ds").glob("*.json"))]
+    project.project_dataset(paths, [tf], [0.5, 0.5], tmp_path / "ds", n_seeds=4, n_radii=3, progress=False)
+    assert st == [f.stat().st_mtime_ns for f in sorted((tmp_path / "ds").glob("*.json"))]
+    assert len(files) == 2 and len(stamps) == 2

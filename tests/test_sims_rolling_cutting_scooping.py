@@ -1,0 +1,190 @@
+"""Physics sense of rolling_dough, cutting_lasagna and scooping_grains with the example tools.
+
+MuJoCo C runs the full schedules. MJX on CPU costs ~50 s of compile and ~10-100
+env-steps/s on these many-body scenes, far beyond the CI budget: CI only checks that
+MJX accepts each model (``put_model``); the MJX-vs-C comparison on a shortened schedule
+runs when ``PTOOL_SLOW_TESTS=1``.
+"""
+
+from __future__ import annotations
+
+import os
+
+import mujoco
+import numpy as np
+import pytest
+
+from sims_mjx._engines import run_models
+from sims_mjx._geometry import tool_geometry
+from sims_mjx._simulate import simulate
+from sims_mjx.examples import EXAMPLE_TOOLS
+from sims_mjx.tasks import cutting_lasagna, get_task, rolling_dough, scooping_grains
+
+TASKS = ("rolling_dough", "cutting_lasagna", "scooping_grains")
+SLOW = os.environ.get("PTOOL_SLOW_TESTS") == "1"
+
+
+def _model(task: str, tool: str, perturbation=None) -> mujoco.MjModel:
+    mod = get_task(task)
+    return mod.build_spec(tool_geometry(EXAMPLE_TOOLS[tool], task), perturbation).compile()
+
+
+@pytest.fixture(scope="module")
+def outputs() -> dict[tuple[str, str], float]:
+    """Nominal (1-run) C outputs of the example tools the physics tests compare."""
+    cases = {
+        "rolling_dough": ("rolling_pin", "bottle", "fork"),
+        "cutting_lasagna": ("knife", "bottle"),
+        "scooping_grains": ("bowl", "ladle", "knife"),
+    }
+    out = {}
+    for task, names in cases.items():
+        res = simulate(np.stack([EXAMPLE_TOOLS[n] for n in names]), task, engine="mujoco", runs=1, seed=0)
+        assert not res.failed.any(), (task, res.reasons)
+        for n, o in zip(names, res.output):
+            out[task, n] = float(o)
+    return out
+
+
+# ----------------------------------------------------------------------------- physics
+
+
+def test_rolling_pin_and_bottle_flatten_more_than_fork(outputs):
+    pin, bottle, fork = (outputs["rolling_dough", n] for n in ("rolling_pin", "bottle", "fork"))
+    assert pin > fork + 2.0 and bottle > fork + 1.0, (pin, bottle, fork)
+    assert pin >= 9.0  # a 40 cm rolling pin flattens the whole 15 cm grid
+
+
+def test_knife_cuts_better_than_bottle(outputs):
+    knife, bottle = outputs["cutting_lasagna", "knife"], outputs["cutting_lasagna", "bottle"]
+    assert knife > 0.9 and bottle < 0.3, (knife, bottle)
+
+
+def test_bowl_or_ladle_scoops_more_than_knife(outputs):
+    bowl, ladle, knife = (outputs["scooping_grains", n] for n in ("bowl", "ladle", "knife"))
+    assert max(bowl, ladle) >= knife + 2, (bowl, ladle, knife)
+    assert bowl >= 3  # a 14 cm bowl holds several 29 mm grains
+
+
+def test_categories_order(outputs):
+    """The provisional thresholds put the good tool in a higher category than the bad one."""
+    from sims_mjx._simulate import categorize
+
+    for task, good, bad in (("rolling_dough", "rolling_pin", "fork"), ("cutting_lasagna", "knife", "bottle"),
+                            ("scooping_grains", "bowl", "knife")):
+        th = get_task(task).THRESHOLDS
+        cg, cb = categorize(np.array([outputs[task, good], outputs[task, bad]]), th)
+        assert cg > cb, (task, outputs[task, good], outputs[task, bad])
+
+
+# ----------------------------------------------------------------------------- structure
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_signature_does_not_depend_on_tool(task):
+    a, b = _model(task, "knife"), _model(task, "bowl", np.array([0.002, -0.001, 0.001, 0.01, -0.02, 0.01]))
+    for f in ("nq", "nv", "nu", "ngeom", "nbody", "nsensordata", "njnt"):
+        assert getattr(a, f) == getattr(b, f), f
+    np.testing.assert_array_equal(a.geom_type, b.geom_type)
+    np.testing.assert_array_equal(a.geom_contype, b.geom_contype)
+    np.testing.assert_array_equal(a.geom_conaffinity, b.geom_conaffinity)
+    assert a.signature == b.signature
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_module_contract(task):
+    mod = get_task(task)
+    assert mod.NAME == task and mod.N_STEPS % mod.RECORD_EVERY == 0
+    assert list(mod.THRESHOLDS) == sorted(mod.THRESHOLDS) and len(mod.THRESHOLDS) == 3
+    m = _model(task, "pencil")
+    u = mod.controls(m)
+    assert u.shape == (mod.N_STEPS, m.nu) and np.isfinite(u).all()
+    assert m.opt.timestep == mod.TIMESTEP
+    with pytest.raises(ValueError, match="geoms"):
+        mod.build_spec(tool_geometry(EXAMPLE_TOOLS["pencil"], task, mod.N_TOOL_GEOMS + 4))
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_mjx_accepts_model(task):
+    from mujoco import mjx
+
+    mjx.put_model(_model(task, "knife"), impl="jax")
+
+
+def test_contact_filtering():
+    """Only tool<->object (and object<->support) pairs can collide: no object<->object pairs in
+    dough or lasagne, grains against grains, box and tool but the tool never against the box."""
+
+    def can(m, g1, g2):
+        return bool((m.geom_contype[g1] & m.geom_conaffinity[g2]) or (m.geom_contype[g2] & m.geom_conaffinity[g1]))
+
+    for task in ("rolling_dough", "cutting_lasagna"):
+        m = _model(task, "knife")
+        obj = [g for g in range(m.ngeom) if m.body(m.geom_bodyid[g]).name.startswith(("dough_", "col_"))]
+        assert not can(m, obj[0], obj[1])
+    m = _model("scooping_grains", "bowl")
+    grain = m.body("grain_0").geomadr[0]
+    tool = m.geom("tool_g1").id
+    floor = m.geom("box_floor").id
+    assert can(m, grain, m.body("grain_1").geomadr[0]) and can(m, grain, floor) and can(m, grain, tool)
+    assert not can(m, tool, floor)
+
+
+# ----------------------------------------------------------------------------- measurements
+
+
+def _still(m: mujoco.MjModel, T: int):
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    s = np.tile(d.sensordata, (T, 1))
+    if m.nsensordata:  # a running clock
+        for i in range(m.nsensor):
+            if m.sensor_type[i] == mujoco.mjtSensor.mjSENS_CLOCK:
+                s[:, m.sensor_adr[i]] = np.arange(T) * m.opt.timestep
+    return np.tile(d.qpos, (T, 1)), np.tile(d.qvel, (T, 1)), s
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_failures_are_flagged(task):
+    mod = get_task(task)
+    m = _model(task, "knife")
+    qp, qv, sd = _still(m, 5)
+    still = mod.measure(m, qp, qv, sd)
+    assert still.failed and still.reason == "no contact" and np.isnan(still.output)
+    bad = qp.copy()
+    bad[3, 0] = np.nan
+    assert mod.measure(m, bad, qv, sd).reason == "nan"
+    far = qp.copy()
+    far[-1, :] += 10.0  # everything 10 m away
+    assert mod.measure(m, far, qv, sd).failed
+
+
+def test_scores_on_known_states():
+    h0 = rolling_dough.initial_heights().ravel()
+    assert rolling_dough.score(np.zeros_like(h0)) == 10.0
+    assert 1.0 < rolling_dough.score(h0) < 3.5  # untouched dough
+    assert cutting_lasagna.score(np.zeros(100)) == 1.0
+    assert cutting_lasagna.score(np.full(100, 0.2)) == 0.0
+    assert 0.0 <= cutting_lasagna.score(np.r_[np.full(20, 0.006), np.zeros(80)]) <= 1.0
+    g = scooping_grains.settled_grains()
+    assert g.shape == (scooping_grains.N_GRAINS, 3)
+    assert g[:, 2].min() > 0.9 * scooping_grains.GRAIN_RADIUS  # resting on the floor, inside the box
+    assert np.abs(g[:, :2]).max() < scooping_grains.BOX_INNER / 2
+
+
+# ----------------------------------------------------------------------------- engines
+
+
+@pytest.mark.skipif(not SLOW, reason="MJX on these scenes takes minutes on CPU; set PTOOL_SLOW_TESTS=1")
+@pytest.mark.parametrize("task,tools,n_steps", [("rolling_dough", ("rolling_pin", "fork"), 100),
+                                                ("cutting_lasagna", ("knife", "bottle"), 200),
+                                                ("scooping_grains", ("bowl", "knife"), 100)])
+def test_mjx_matches_mujoco_on_short_schedule(task, tools, n_steps):
+    """Shortened schedule (contact has begun): MJX and C states agree to a few mm."""
+    mod = get_task(task)
+    models = [_model(task, t) for t in tools]
+    u = np.stack([mod.controls(m)[:n_steps] for m in models])
+    c = run_models(models, u, n_steps, n_steps // 2, "mujoco")
+    j = run_models(models, u, n_steps, n_steps // 2, "mjx")
+    assert np.isfinite(j.qpos).all()
+    np.testing.assert_allclose(j.qpos, c.qpos, atol=5e-3)
