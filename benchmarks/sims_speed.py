@@ -47,11 +47,15 @@ def _models(task: str, V: np.ndarray):
     return mod, ms, np.stack([mod.controls(m) for m in ms])
 
 
-def bench_task(task: str, batches: list[int]) -> dict:
+def bench_task(task: str, batches: list[int], max_steps: int | None = None) -> dict:
+    """Side-by-side rates; with ``max_steps`` both engines run only the first ``max_steps``
+    steps of the schedule and rollouts/s are full-rollout equivalents (steps/s / N_STEPS)."""
     out = {"batches": {}}
     for b in batches:
         mod, ms, u = _models(task, _tools(b, seed=b))
-        steps = mod.N_STEPS
+        steps = mod.N_STEPS if not max_steps else min(mod.N_STEPS, max_steps)
+        steps -= steps % mod.RECORD_EVERY
+        u = u[:, :steps]
         t0 = time.perf_counter()
         rollout_mujoco(ms, u, steps, mod.RECORD_EVERY)
         t_c = time.perf_counter() - t0
@@ -61,12 +65,14 @@ def bench_task(task: str, batches: list[int]) -> dict:
         t0 = time.perf_counter()
         rollout_mjx(ms, u, steps, mod.RECORD_EVERY)
         t_j = time.perf_counter() - t0
+        full = steps / mod.N_STEPS
         out["batches"][str(b)] = {
-            "mujoco_rollouts_per_s": b / t_c, "mjx_rollouts_per_s": b / t_j,
+            "mujoco_rollouts_per_s": b * full / t_c, "mjx_rollouts_per_s": b * full / t_j,
             "mujoco_steps_per_s": b * steps / t_c, "mjx_steps_per_s": b * steps / t_j,
             "mjx_compile_s": max(t_first - t_j, 0.0), "ratio_mujoco_over_mjx": t_j / t_c,
         }
-    out["n_steps"] = steps
+    out["n_steps"] = mod.N_STEPS
+    out["steps_timed"] = steps
     return out
 
 
@@ -83,14 +89,30 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="batch 4 and 30 p-tools only")
     ap.add_argument("--tasks", nargs="*", help="subset of tasks (default: all whose modules exist)")
+    ap.add_argument("--batches", default=None, help="comma-separated MJX batch sizes (default 16,64,256)")
+    ap.add_argument("--max-steps", type=int, default=None,
+                    help="time only the first N steps of each schedule (rates are full-rollout equivalents)")
+    ap.add_argument("--label", type=int, default=None, help="p-tools for the labelling time (default 1000; 0 = skip)")
+    ap.add_argument("--out", default=None, help="also write the JSON here")
     args = ap.parse_args()
     tasks = args.tasks or _available_tasks()
     batches = [4] if args.quick else [16, 64, 256]
+    if args.batches:
+        batches = [int(b) for b in args.batches.split(",")]
     n_label = 30 if args.quick else 1000
+    if args.label is not None:
+        n_label = args.label
     res = {"machine": {"cpus": os.cpu_count(), "platform": platform.platform()}, "quick": args.quick, "tasks": {}}
     for t in tasks:
-        res["tasks"][t] = {"speed": bench_task(t, batches), "label": bench_label(t, n_label)}
-    print(json.dumps(res, indent=1))
+        res["tasks"][t] = {"speed": bench_task(t, batches, args.max_steps)}
+        if n_label:
+            res["tasks"][t]["label"] = bench_label(t, n_label)
+    res["max_steps"] = args.max_steps
+    text = json.dumps(res, indent=1)
+    print(text)
+    if args.out:
+        with open(args.out, "w") as fh:
+            fh.write(text + "\n")
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 
 What it measures:
 - ``train``: :func:`train.train_task` with ``labels="sim"`` and a synthetic labeller
-  (a known smooth function of 4 of the 31 inputs plus noise) on random valid p-tools,
+  (``sin(150 action_a3) + cos(2 a_theta) + sin(10 mass)`` plus noise) on random valid p-tools,
   6667 labelled so that 5000 remain for training after the 25% holdout; no balancing.
   The first GP + dimension elimination fit hyperparameters on the default random
   subset of 1000 points; the final GP is conditioned on all 5000 (a 5000 x 5000
@@ -18,7 +18,7 @@ Goal (issue 4): training under 15 minutes per task; prediction above 1e5 p-tools
 Run (from the repository root)::
 
     .venv/bin/python benchmarks/train_speed.py              # full (several minutes on 2 cores)
-    .venv/bin/python benchmarks/train_speed.py --quick      # smoke test (1000 points, batch 1e4)
+    .venv/bin/python benchmarks/train_speed.py --quick      # smoke test (500 points, batch 1e4)
 
 Prints one JSON object on stdout; progress goes to stderr.
 """
@@ -50,15 +50,14 @@ def _random_ptools(rng: np.random.Generator, n: int) -> np.ndarray:
 
 def _labeller(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(int(v[0, 0] * 1e6))
-    out = (np.sin(60.0 * v[:, 11]) + 2.0 * v[:, 24] ** 2 + np.cos(1.5 * v[:, 22]) + 20.0 * v[:, 9] * v[:, 10] / 0.0064
-           + 0.05 * rng.normal(size=len(v)))
+    out = np.sin(150.0 * v[:, 11]) + np.cos(2.0 * v[:, 22]) + np.sin(10.0 * v[:, 24]) + 0.05 * rng.normal(size=len(v))
     return out, np.zeros(len(v), bool)
 
 
 def _throughput(tf, batch: int, precision: str, repeats: int = 3) -> float:
     import jax.numpy as jnp
 
-    F = jnp.asarray(np.random.default_rng(1).normal(size=(batch, 31)) * tf.metadata.get("_scale", 1.0))
+    F = jnp.asarray(np.random.default_rng(1).normal(size=(batch, 31)))
     F = F.at[:, tf.kept].set(jnp.asarray(tf.x_train[np.arange(batch) % tf.x_train.shape[0]]))
     tf.predict(F, precision=precision).block_until_ready()
     best = np.inf
@@ -71,7 +70,7 @@ def _throughput(tf, batch: int, precision: str, repeats: int = 3) -> float:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="1000 training points, batch 1e4 only")
+    ap.add_argument("--quick", action="store_true", help="500 training points, batch 1e4 only")
     ap.add_argument("--out", help="also write the JSON here")
     args = ap.parse_args()
 
@@ -79,7 +78,7 @@ def main() -> int:
 
     import train
 
-    n_train = 1000 if args.quick else 5000
+    n_train = 500 if args.quick else 5000
     n_label = int(round(n_train / 0.75))
     batches = (10_000,) if args.quick else (10_000, 100_000)
     rng = np.random.default_rng(0)

@@ -112,7 +112,7 @@ def _path(g0, a0, key, P, Msk, length, mass, norm, predict, w_fit, w_task, confi
     def evaluate(params):
         g, a = _from_params(params[0], g0, length), _from_params(params[1], a0, length)
         feat = pt.PTool.from_superquadrics(g, a, mass).features()
-        raw = predict(feat[None])[0]
+        raw = jnp.clip(predict(feat[None])[0], norm[4], norm[5])  # within the task function's evidence
         fit = union_fit(g, a, P, Msk, key, config.n_samples)
         vote = w_fit * (1.0 - (fit - f_lo) / f_span) + w_task * (raw - t_lo) / t_span
         return vote, (raw, fit)
@@ -150,6 +150,7 @@ def _refine_batch(grasp, action, keys, P, Msk, length, mass, norm, predict, w_fi
 def refine(grasp: pt.Superquadric, action: pt.Superquadric, mass: float, predict: Callable[[jax.Array], jax.Array],
            points: np.ndarray, mask: np.ndarray, key: jax.Array, *, weights: tuple[float, float],
            task_range: tuple[float, float], fit_range: tuple[float, float],
+           output_bounds: tuple[float, float] | None = None,
            config: GradientConfig = GradientConfig()) -> RefinedCandidates:
     """Refine ``k`` candidate pairs (batched SQs ``(k,)``, cloud frame) by gradient ascent on the vote.
 
@@ -159,6 +160,7 @@ def refine(grasp: pt.Superquadric, action: pt.Superquadric, mass: float, predict
       points, mask: ``(n, 3)`` m / ``(n,)`` the cloud used for the fit term.
       weights: ``(w_fit, w_task)``; task_range / fit_range: ``(min, max)`` of the random
         candidates' task outputs / fit scores, the vote's normalisation.
+      output_bounds: the task function's output range; the objective clips to it.
     Returns:
       The refined pairs, each the best iterate (by vote) along its own path, never worse
       than its start.
@@ -169,7 +171,8 @@ def refine(grasp: pt.Superquadric, action: pt.Superquadric, mass: float, predict
     length = float(np.ptp(pts[msk > 0], axis=0).max() * 0.1 + 1e-6)
     t_lo, t_hi = (float(v) for v in task_range)
     f_lo, f_hi = (float(v) for v in fit_range)
-    norm = jnp.asarray([t_lo, max(t_hi - t_lo, 1e-12), f_lo, max(f_hi - f_lo, 1e-12)])
+    o_lo, o_hi = output_bounds if output_bounds is not None else (-np.inf, np.inf)
+    norm = jnp.asarray([t_lo, max(t_hi - t_lo, 1e-12), f_lo, max(f_hi - f_lo, 1e-12), o_lo, o_hi])
     keys = jax.random.split(key, grasp.scale.shape[0])
     g, a, raw, fit, vote = _refine_batch(grasp, action, keys, jnp.asarray(pts), jnp.asarray(msk),
                                          jnp.asarray(length), jnp.asarray(mass, jnp.float64), norm,

@@ -64,7 +64,9 @@ class ProjectionResult(NamedTuple):
     alternatives: list[Alternative]  # the next best candidates, best first
     mode: str
     n_candidates: int
-    seconds: dict[str, float]  # per stage (seeding+fitting is shared between tasks)
+    n_in_domain: int  # candidates inside the task function's training box (the ones voted on)
+    seconds: dict[str, float]  # per stage; seed_and_fit and candidates are shared by the tasks of one
+    # project_tasks call, total = all stages (so it counts the shared ones in full)
 
 
 def _check_inputs(cloud, mass, mode, weights, n_seeds, n_radii):
@@ -88,6 +90,42 @@ def _check_inputs(cloud, mass, mode, weights, n_seeds, n_radii):
     else:
         pts = pt.validate_points(cloud)
     return pts, m, w
+
+
+_PREDICT_BLOCK = 4096
+
+
+def _padded(fn, features: np.ndarray) -> np.ndarray:
+    """``fn`` on ``(K, 31)`` features padded to a multiple of a block, so one compilation
+    serves every cloud's candidate count."""
+    K = len(features)
+    Kp = -(-K // _PREDICT_BLOCK) * _PREDICT_BLOCK
+    F = np.concatenate([features, np.broadcast_to(features[:1], (Kp - K, features.shape[1]))])
+    return np.asarray(fn(jnp.asarray(F)), np.float64)[:K]
+
+
+#: Candidates may lie this fraction of the training range outside the task function's
+#: training inputs (per kept dimension) before they are left out of the vote.
+DOMAIN_MARGIN = 0.05
+#: ... and must have at least this kernel correlation with some training input (the
+#: task function's ``support``; 0.3 = within ~1.55 lengthscales of a training p-tool).
+MIN_SUPPORT = 0.3
+
+
+def _domain(tf: TaskFunctionLike, features: np.ndarray) -> np.ndarray:
+    """``(K,)`` bool: candidates the task function has evidence for: inside its training box
+    and near a training input (all True when the task function does not say). A GP's mean
+    is unreliable away from its data, and an argmax over candidates would pick exactly the
+    extrapolated ones."""
+    ok = np.ones(len(features), bool)
+    if hasattr(tf, "input_bounds"):
+        lo, hi = (np.asarray(b, float) for b in tf.input_bounds())
+        pad = DOMAIN_MARGIN * (hi - lo)
+        F = features[:, np.asarray(tf.kept)]
+        ok &= np.all((F >= lo - pad) & (F <= hi + pad), axis=1)
+    if hasattr(tf, "support"):
+        ok &= _padded(tf.support, features) >= MIN_SUPPORT
+    return ok
 
 
 def _vote(fit: np.ndarray, raw: np.ndarray, weights: tuple[float, float]) -> np.ndarray:
@@ -164,11 +202,17 @@ def _assess(shared: _Shared, task: str | TaskFunctionLike, mass: float, weights:
     name, tf = resolve_task_function(task)
     c = shared.candidates
     t0 = time.perf_counter()
-    raw = np.asarray(tf.predict(jnp.asarray(c.features)), np.float64)
+    raw = _padded(tf.predict, c.features)
     if raw.shape != (len(c.fit),) or not np.all(np.isfinite(raw)):
         raise RuntimeError(f"task function {name!r} returned shape {raw.shape} / non-finite values for "
                            f"{len(c.fit)} candidates")
-    vote = _vote(c.fit, raw, weights)
+    if hasattr(tf, "output_bounds"):
+        raw = np.clip(raw, *tf.output_bounds())  # no more than the training data showed
+    inside = _domain(tf, c.features)
+    if not inside.any():
+        inside[:] = True  # nothing in the training box: vote over all, and say so
+    vote = np.full(len(raw), -np.inf)
+    vote[inside] = _vote(c.fit[inside], raw[inside], weights)
     order = np.argsort(-vote, kind="stable")
     t1 = time.perf_counter()
     best = int(order[0])
@@ -176,16 +220,21 @@ def _assess(shared: _Shared, task: str | TaskFunctionLike, mass: float, weights:
     a_sq = jax.tree.map(lambda v: v[c.action[best], c.orientation[best]], jax.vmap(pt.alternative_orientations)(c.sqs))
     best_raw, best_fit, best_vote = float(raw[best]), float(c.fit[best]), float(vote[best])
     single = bool(c.grasp[best] == c.action[best])
-    if mode == "gradient" and np.any(c.grasp != c.action):
-        k = order[c.grasp[order] != c.action[order]][: gradient.top_k]  # two-part candidates
+    two = (c.grasp[order] != c.action[order]) & inside[order]
+    k = order[two][: gradient.top_k]  # two-part candidates inside the training box
+    if mode == "gradient" and len(k):
         alts = jax.vmap(pt.alternative_orientations)(c.sqs)
         G = jax.tree.map(lambda v: v[c.grasp[k]], c.sqs)
         A = jax.tree.map(lambda v: v[c.action[k], c.orientation[k]], alts)
         mask = np.ones(len(c.points))
         ref = refine(G, A, mass, tf.predict, c.points, mask, key, weights=weights,
-                     task_range=(raw.min(), raw.max()), fit_range=(c.fit.min(), c.fit.max()), config=gradient)
-        j = int(np.argmax(ref.vote))
-        if ref.vote[j] > best_vote:
+                     task_range=(raw[inside].min(), raw[inside].max()),
+                     fit_range=(c.fit[inside].min(), c.fit[inside].max()),
+                     output_bounds=tf.output_bounds() if hasattr(tf, "output_bounds") else None, config=gradient)
+        ok = _domain(tf, np.asarray(jax.vmap(lambda g, a: pt.PTool.from_superquadrics(g, a, mass).features())(
+            ref.grasp, ref.action)))
+        j = int(np.argmax(np.where(ok, ref.vote, -np.inf)))
+        if ok[j] and ref.vote[j] > best_vote:
             g_sq = jax.tree.map(lambda v: v[j], ref.grasp)
             a_sq = jax.tree.map(lambda v: v[j], ref.action)
             best_raw, best_fit, best_vote = float(ref.raw[j]), float(ref.fit[j]), float(ref.vote[j])
@@ -200,7 +249,7 @@ def _assess(shared: _Shared, task: str | TaskFunctionLike, mass: float, weights:
     gi, ai = _regions_on_cloud(shared.points, g_sq, a_sq, single, key)
     alternatives = [
         Alternative(c.vectors[i], float(raw[i]), int(tf.category(raw[i])), float(c.fit[i]), float(vote[i]))
-        for i in order[1: top_k + 1]
+        for i in order[1: top_k + 1] if np.isfinite(vote[i])
     ]
     seconds = dict(shared.seconds, task_function=t1 - t0, refine=t2 - t1, total=0.0)
     seconds["total"] = sum(seconds.values())
@@ -209,7 +258,8 @@ def _assess(shared: _Shared, task: str | TaskFunctionLike, mass: float, weights:
         ptool=ptool, vector=vector, grasp_sq=g_sq, action_sq=a_sq, single_part=single, grasp_indices=gi,
         action_indices=ai, pose=_task_pose(vector, R, t, name) if name in TASK_NAMES else np.eye(4),
         mass=mass, com=R @ np.asarray(mp.com) + t, inertia=R @ np.asarray(mp.inertia) @ R.T,
-        alternatives=alternatives, mode=mode, n_candidates=len(c.fit), seconds=seconds,
+        alternatives=alternatives, mode=mode, n_candidates=len(c.fit), n_in_domain=int(inside.sum()),
+        seconds=seconds,
     )
 
 

@@ -7,13 +7,7 @@ from typing import Any, Protocol
 
 __all__ = ["TaskFunctionLike", "resolve_task_function", "TASK_NAMES"]
 
-TASK_NAMES: tuple[str, ...] = (
-    "hammering_nail",
-    "lifting_pancake",
-    "rolling_dough",
-    "cutting_lasagna",
-    "scooping_grains",
-)
+from sims_mjx.tasks import TASK_NAMES
 
 
 class TaskFunctionLike(Protocol):

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import time
@@ -12,21 +11,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ptool_jax.cli import _positive_float
+
 __all__ = ["add_project_parsers", "demo_cloud", "DEMO_TOOL"]
 
 #: The demo's tool: the built-in hammer p-tool of ``sims_mjx.examples``.
 DEMO_TOOL = "hammer"
 _CATEGORY_NAMES = {1: "no good", 2: "slightly effective", 3: "good with effort", 4: "very good"}
-
-
-def _mass(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of kilograms, got {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number of kilograms, got {text!r}")
-    return v
 
 
 def _weights(text: str) -> tuple[float, float]:
@@ -72,7 +63,8 @@ def _describe_sq(sq) -> str:
 
 def _print_result(r, n_points: int) -> None:
     print(f"{r.task}: category {r.category} ({_CATEGORY_NAMES[r.category]}), score {r.score:.4g}, "
-          f"fit {r.fit_score * 1e3:.1f} mm, {r.n_candidates} candidates, {r.seconds['total']:.1f} s")
+          f"fit {r.fit_score * 1e3:.1f} mm, {r.n_in_domain} of {r.n_candidates} candidates in the task function's "
+          f"domain, {r.seconds['task_function'] + r.seconds['refine']:.1f} s")
     if r.single_part:
         print(f"  one part, grasp and action: {_describe_sq(r.grasp_sq)}; {len(r.grasp_indices)} points")
     else:
@@ -175,7 +167,7 @@ def add_project_parsers(sub, fmt) -> None:
                        epilog="examples:\n  ptool assess spoon.ply --task scooping_grains --mass 0.05 --png spoon.png\n"
                               "  ptool assess hammer.ply --task all --mass 0.5 --json hammer.json")
     a.add_argument("cloud", metavar="CLOUD", help="point cloud / mesh file (.ply .obj .off .stl .pcd .xyz)")
-    a.add_argument("--mass", type=_mass, required=True, metavar="KG", help="the tool's mass in kg")
+    a.add_argument("--mass", type=_positive_float, required=True, metavar="KG", help="the tool's mass in kg")
     a.add_argument("--units", choices=("m", "mm"), default="m", help="units of the file's coordinates")
     _common(a, None)
     a.set_defaults(func=_cmd_assess)

@@ -518,21 +518,6 @@ def _build_parser() -> _Parser:
     return p
 
 
-def _enable_compile_cache() -> None:
-    """Persist JAX compilations across CLI runs (``~/.cache/ptool/jax``; PTOOL_NO_CACHE=1 turns it off)."""
-    if os.environ.get("PTOOL_NO_CACHE"):
-        return
-    import jax
-
-    path = os.path.join(os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "ptool", "jax")
-    try:
-        os.makedirs(path, exist_ok=True)
-        jax.config.update("jax_compilation_cache_dir", path)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-    except (OSError, AttributeError):
-        pass
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``ptool`` command line; returns the exit code (0 ok, 2 bad input, 1 unavailable).
 
@@ -540,7 +525,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     from ._io import CloudError, UnitsWarning
 
-    _enable_compile_cache()
+    from ._cache import enable_compile_cache
+
+    enable_compile_cache()
     parser = _build_parser()
     try:
         args = parser.parse_args(None if argv is None else list(argv))

@@ -40,7 +40,7 @@ def best_per_tool(outputs: np.ndarray, tool_index: np.ndarray, n_tools: int) -> 
 
 
 def fit_thresholds(best: np.ndarray, target: np.ndarray, grid: int = 48) -> tuple[tuple[float, float, float], float]:
-    """Thresholds ``t1 <= t2 <= t3`` maximising the accuracy of ``categorize(best)`` vs ``target``.
+    """Thresholds ``t1 < t2 < t3`` maximising the accuracy of ``categorize(best)`` vs ``target``.
 
     Candidates are midpoints between the sorted distinct outputs (thinned to ``grid``
     quantiles, plus both ends); ties go to the widest margins (the median candidate
@@ -61,10 +61,12 @@ def fit_thresholds(best: np.ndarray, target: np.ndarray, grid: int = 48) -> tupl
     above = (b[None, :] >= cand[:, None])
     best_acc, best_sets = -1.0, []
     K = len(cand)
+    if K < 3:
+        raise ValueError("need at least two distinct outputs to place three thresholds")
     for i in range(K):
-        for j in range(i, K):
+        for j in range(i + 1, K):
             c12 = 1 + above[i].astype(int) + above[j]
-            for k in range(j, K):
+            for k in range(j + 1, K):
                 acc = float(np.mean(c12 + above[k] == t))
                 if acc > best_acc + 1e-12:
                     best_acc, best_sets = acc, [(i, j, k)]

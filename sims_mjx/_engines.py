@@ -26,6 +26,8 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+
+from ptool_jax._cache import enable_compile_cache
 from mujoco import rollout as mj_rollout
 
 __all__ = ["ENGINES", "Trajectory", "SignatureError", "check_signatures", "rollout_mujoco", "rollout_mjx",
@@ -47,19 +49,6 @@ class Trajectory(NamedTuple):
     qpos: np.ndarray  # (B, T, nq)
     qvel: np.ndarray  # (B, T, nv)
     sensordata: np.ndarray  # (B, T, nsensordata)
-
-
-def enable_compile_cache() -> None:
-    """Persist JAX compilations in ``~/.cache/ptool/jax`` (as ``ptool_jax.cli``; PTOOL_NO_CACHE=1 turns it off)."""
-    if os.environ.get("PTOOL_NO_CACHE"):
-        return
-    path = os.path.join(os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "ptool", "jax")
-    try:
-        os.makedirs(path, exist_ok=True)
-        jax.config.update("jax_compilation_cache_dir", path)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-    except Exception:  # pragma: no cover - a read-only home must not stop a simulation
-        pass
 
 
 def _structure(m: mujoco.MjModel) -> tuple:

@@ -11,6 +11,7 @@ import ptool_jax as pt
 import sims_mjx
 from sims_mjx import EXAMPLE_TOOLS, simulate, task_rotation, tool_geometry
 from sims_mjx import _label, _simulate
+from sims_mjx._calibration import thresholds
 from sims_mjx._engines import SignatureError, check_signatures, rollout_mjx, rollout_mujoco
 from sims_mjx.tasks import hammering_nail as H
 
@@ -147,7 +148,7 @@ def test_engines_agree_on_hammering():
     cat = []
     for tr in (c, j):
         out = np.array([H.measure(ms[i], tr.qpos[i], tr.qvel[i], tr.sensordata[i]).output for i in range(4)])
-        cat.append(_simulate.categorize(out, H.THRESHOLDS))
+        cat.append(_simulate.categorize(out, thresholds("hammering_nail")))
         assert np.all(np.isfinite(out))
     assert np.array_equal(cat[0], cat[1]), cat
 

@@ -67,12 +67,13 @@ def test_bowl_or_ladle_scoops_more_than_knife(outputs):
 
 
 def test_categories_order(outputs):
-    """The provisional thresholds put the good tool in a higher category than the bad one."""
+    """The calibrated (or provisional) thresholds put the good tool in a higher category."""
+    from sims_mjx._calibration import thresholds
     from sims_mjx._simulate import categorize
 
     for task, good, bad in (("rolling_dough", "rolling_pin", "fork"), ("cutting_lasagna", "knife", "bottle"),
                             ("scooping_grains", "bowl", "knife")):
-        th = get_task(task).THRESHOLDS
+        th = thresholds(task)
         cg, cb = categorize(np.array([outputs[task, good], outputs[task, bad]]), th)
         assert cg > cb, (task, outputs[task, good], outputs[task, bad])
 

@@ -219,15 +219,34 @@ def test_gazebo_set_checks_and_drops_failures(data_dir):
         train.gazebo_set("hammering_nail", data_dir)
 
 
-@pytest.mark.parametrize("task", train.GAZEBO_TASKS)
+@pytest.mark.parametrize("task", train.TASK_NAMES)
 def test_shipped_models_load_and_predict(task):
-    try:
-        tf = train.TaskFunction.load(task)
-    except FileNotFoundError:
-        pytest.skip(f"no shipped model for {task}")
-    assert tf.task == task and tf.metadata["label_source"] == "gazebo"
-    np.testing.assert_allclose(tf.thresholds, train.GAZEBO_THRESHOLDS[task])
+    tf = train.TaskFunction.load(task)  # every task ships a model: assessment works without data
+    source = tf.metadata["label_source"]
+    assert tf.task == task and source in ("gazebo", "sim")
+    assert np.all(np.diff(tf.thresholds) > 0)
+    if "threshold_calibration" not in tf.metadata:  # else recalibrated on ToolWeb at the tool level
+        np.testing.assert_allclose(tf.thresholds, train.thresholds_for(task, source))
     v = tf.x_train[:3]
     F = np.zeros((3, 31))
     F[:, tf.kept] = v
-    assert np.all(np.isfinite(np.asarray(tf.predict(F))))
+    raw = np.asarray(tf.predict(F))
+    assert np.all(np.isfinite(raw))
+    # on its own training inputs the model has full support, inside its output bounds
+    np.testing.assert_allclose(tf.support(F), 1.0, atol=1e-9)
+    lo, hi = tf.output_bounds()
+    assert np.all((raw >= lo - 1e-9) & (raw <= hi + 1e-9))
+    far = F.copy()
+    far[:, tf.kept] = tf.x_train.max(0) + 50 * (tf.x_train.max(0) - tf.x_train.min(0) + 1e-3)
+    assert np.all(tf.support(far) < 1e-3)
+
+
+def test_elimination_guard_restores_dropped_dims():
+    rng = np.random.default_rng(11)
+    X = rng.normal(size=(60, 4))
+    y = np.sin(2.0 * X[:, 0]) + 0.05 * rng.normal(size=60)
+    cfg = train.FitConfig(optimizer="adam", learning_rate=0.1, steps=120)
+    plain = train.eliminate_dimensions(jax.random.key(0), X, y, config=cfg)
+    assert 0 in plain.kept and len(plain.kept) < 4
+    guarded = train.eliminate_dimensions(jax.random.key(0), X, y, config=cfg, guard=-1e9)  # any refit "worse"
+    assert guarded.kept.tolist() == [0, 1, 2, 3] and guarded.history[-1].dropped.size == 0

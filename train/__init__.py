@@ -52,6 +52,7 @@ from ._gp import (  # noqa: E402
     neg_log_likelihood as neg_log_likelihood,
     standardise as standardise,
 )
+from ._calibrate import calibrate_thresholds as calibrate_thresholds  # noqa: E402
 from ._task_function import (  # noqa: E402
     FEATURE_NAMES as FEATURE_NAMES,
     TASK_NAMES as TASK_NAMES,
@@ -75,6 +76,6 @@ __all__ = [
     "labelled_set", "simulation_labeller", "split_holdout", "thresholds_for", "EliminationResult",
     "EliminationRound", "eliminate_dimensions", "importances", "FitConfig", "HyperFit", "Standardisation",
     "build_gp", "condition", "fit_hyperparameters", "init_params", "neg_log_likelihood", "standardise",
-    "FEATURE_NAMES", "TASK_NAMES", "TaskFunction", "TaskFunctionArrays", "categorise", "data_sha256",
+    "calibrate_thresholds", "FEATURE_NAMES", "TASK_NAMES", "TaskFunction", "TaskFunctionArrays", "categorise", "data_sha256",
     "predict_features", "ptool_features", "TrainResult", "build_task_function", "holdout_metrics", "train_task",
 ]

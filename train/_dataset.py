@@ -79,15 +79,15 @@ class TrainingSet(NamedTuple):
 
 
 def thresholds_for(task: str, source: str) -> tuple[float, float, float]:
-    """Category thresholds: the original ones for ``gazebo``; ``sims_mjx``'s task ``THRESHOLDS`` for ``sim``."""
+    """Category thresholds: the original ones for ``gazebo``; ``sims_mjx``'s calibrated ones for ``sim``."""
     if source == "gazebo":
         if task not in GAZEBO_THRESHOLDS:
             raise ValueError(f"unknown task {task!r}; valid tasks: {', '.join(GAZEBO_THRESHOLDS)}")
         return GAZEBO_THRESHOLDS[task]
     if source == "sim":
-        from sims_mjx.tasks import get_task
+        from sims_mjx._calibration import thresholds
 
-        return tuple(float(t) for t in get_task(task).THRESHOLDS)
+        return tuple(float(t) for t in thresholds(task))
     raise ValueError(f"label source must be 'gazebo' or 'sim', got {source!r}")
 
 

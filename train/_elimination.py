@@ -65,6 +65,7 @@ def eliminate_dimensions(
     config: FitConfig | None = None,
     first: HyperFit | None = None,
     on_round: Callable[[EliminationRound, HyperFit], None] | None = None,
+    guard: float | None = None,
 ) -> EliminationResult:
     """Fit, drop dimensions with importance < ``threshold``, refit; repeat until none drop.
 
@@ -73,6 +74,11 @@ def eliminate_dimensions(
       X: ``(n, d)`` standardised inputs; y: ``(n,)`` standardised outputs.
       first: an already fitted all-dimension :class:`HyperFit` to start from (resume).
       on_round: called after each round (checkpointing, progress).
+      guard: None (the paper's rule, default) or a per-point NLL increase: if a refit
+        after dropping is worse than the fit before it by more than ``guard``, the
+        dropped dims are restored and elimination stops (recorded in the history as a
+        round with nothing dropped). The range / lengthscale rule drops inputs with
+        near-linear effects (long lengthscales), which can ruin a model.
     """
     X = np.asarray(X, np.float64)
     d = X.shape[1]
@@ -92,7 +98,12 @@ def eliminate_dimensions(
         if drop.size == 0:
             break
         mask[drop] = 0.0
-        fit = fit_hyperparameters(key, X, y, mask=mask, init=fit.params, config=config)
+        new = fit_hyperparameters(key, X, y, mask=mask, init=fit.params, config=config)
+        if guard is not None and new.nll > fit.nll + guard:
+            mask[drop] = 1.0
+            history.append(EliminationRound(kept, imp, new.nll, np.zeros(0, int)))
+            break
+        fit = new
     else:  # max_rounds reached while still dropping: record the state after the last refit
         kept = np.flatnonzero(mask)
         history.append(EliminationRound(kept, importances(fit.params, X)[kept], fit.nll, np.zeros(0, int)))

@@ -26,7 +26,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["FEATURE_NAMES", "TASK_NAMES", "TaskFunctionArrays", "TaskFunction", "predict_features", "ptool_features",
+__all__ = ["FEATURE_NAMES", "TASK_NAMES", "TaskFunctionArrays", "TaskFunction", "predict_features", "support_features",
+           "ptool_features",
            "categorise", "data_sha256"]
 
 jax.config.update("jax_enable_x64", True)
@@ -64,10 +65,26 @@ class TaskFunctionArrays(NamedTuple):
     offset: jax.Array
 
 
-def _block(arr: TaskFunctionArrays, F: jax.Array) -> jax.Array:
+def _sq_dist(arr: TaskFunctionArrays, F: jax.Array) -> jax.Array:
+    """``(b, n)`` squared distances, in lengthscales, from inputs ``F (b, 31)`` to the training inputs."""
     B = (F[:, arr.kept] - arr.shift) * arr.scale
-    sq = jnp.sum(B * B, -1)[:, None] + arr.A2[None, :] - 2.0 * B @ arr.A.T
-    return jnp.exp(-0.5 * jnp.maximum(sq, 0.0)) @ arr.w + arr.offset
+    return jnp.maximum(jnp.sum(B * B, -1)[:, None] + arr.A2[None, :] - 2.0 * B @ arr.A.T, 0.0)
+
+
+def _block(arr: TaskFunctionArrays, F: jax.Array) -> jax.Array:
+    return jnp.exp(-0.5 * _sq_dist(arr, F)) @ arr.w + arr.offset
+
+
+@partial(jax.jit, static_argnames=("chunk",))
+def support_features(arr: TaskFunctionArrays, features: jax.Array, chunk: int = CHUNK) -> jax.Array:
+    """``(b,)`` the largest kernel correlation ``max_j exp(-d_j^2 / 2)`` of each input with a
+    training input, in (0, 1]: near 1 on the data, near 0 where the GP only extrapolates."""
+    F = jnp.asarray(features, arr.A.dtype).reshape(-1, len(FEATURE_NAMES))
+    b = F.shape[0]
+    nc = -(-b // chunk)
+    Fp = jnp.concatenate([F, jnp.broadcast_to(F[:1], (nc * chunk - b, F.shape[1]))])
+    d2 = jax.lax.map(lambda blk: jnp.min(_sq_dist(arr, blk), axis=1), Fp.reshape(nc, chunk, -1)).reshape(-1)[:b]
+    return jnp.exp(-0.5 * d2)
 
 
 @partial(jax.jit, static_argnames=("chunk",))
@@ -220,6 +237,32 @@ class TaskFunction:
     def category(self, raw) -> np.ndarray:
         """Affordance category ``1..4`` (int, same shape as ``raw``) from raw outputs."""
         return categorise(raw, self.thresholds)
+
+    def support(self, features, *, chunk: int = CHUNK) -> np.ndarray:
+        """``(b,)`` in (0, 1]: the kernel correlation of each input ``(b, 31)`` with its nearest
+        training input (1 = on the data; below ~0.3 the prediction is mostly extrapolation)."""
+        return np.asarray(support_features(self.arrays(jnp.float64), features, chunk=chunk))
+
+    def input_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(lo (k,), hi (k,))``: the training inputs' range over the kept dims (raw units).
+
+        Outside it the GP extrapolates; an argmax over candidates (projection) would
+        favour exactly such points, so projection keeps to this box."""
+        return self.x_train.min(0), self.x_train.max(0)
+
+    def output_bounds(self) -> tuple[float, float]:
+        """``(min, max)`` of the posterior mean at the training inputs (raw units): the
+        range the model has evidence for. Cached."""
+        if getattr(self, "_out_bounds", None) is None:
+            arr = self.arrays(jnp.float64)
+            vals = []
+            for s in range(0, len(self.x_train), 4096):
+                F = np.zeros((min(4096, len(self.x_train) - s), len(FEATURE_NAMES)))
+                F[:, self.kept] = self.x_train[s:s + 4096]
+                vals.append(np.asarray(_block(arr, jnp.asarray(F))))
+            v = np.concatenate(vals)
+            self._out_bounds = (float(v.min()), float(v.max()))
+        return self._out_bounds
 
     # ------------------------------------------------------------------ views
     @property

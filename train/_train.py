@@ -156,6 +156,7 @@ def train_task(
     config: FitConfig | None = None,
     thresholds=None,
     failures: str = "drop",
+    elimination_guard: float | None = None,
     label_chunk: int = 64,
     progress: bool | Callable[[str], None] = True,
 ) -> TrainResult:
@@ -177,6 +178,7 @@ def train_task(
       config: hyperparameter fit settings (:class:`FitConfig`).
       thresholds: ``(3,)`` category thresholds (default :func:`thresholds_for`).
       failures: Gazebo only: ``"drop"`` p-tools with no valid trial, or ``"zero"`` (orig).
+      elimination_guard: see :func:`eliminate_dimensions` (None: the paper's rule).
       progress: print stage messages to stderr (True), stay quiet (False), or a callable.
     """
     t_start = time.perf_counter()
@@ -251,7 +253,8 @@ def train_task(
                 _write_json(first_path, {"data_sha256": sha, "params": _params_json(fit.params), "nll": fit.nll,
                                          "steps": fit.steps, "subset": fit.subset.tolist(), "seconds": fit.seconds})
 
-        res: EliminationResult = eliminate_dimensions(k_fit, Xs, ys, config=config, first=first, on_round=on_round)
+        res: EliminationResult = eliminate_dimensions(k_fit, Xs, ys, config=config, first=first, on_round=on_round,
+                                                     guard=elimination_guard)
         params1, kept, nll1 = res.fit.params, res.kept, res.fit.nll
         history_json = [_round_json(r) for r in res.history]
         if elim_path is not None:

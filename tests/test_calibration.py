@@ -1,0 +1,49 @@
+"""Threshold calibration: known answers, and the shipped calibration file."""
+
+import json
+
+import numpy as np
+import pytest
+
+from sims_mjx import TASK_NAMES
+from sims_mjx._calibration import CALIBRATION_FILE, best_per_tool, fit_thresholds, thresholds
+from sims_mjx._simulate import categorize
+
+
+def test_separable_outputs_are_recovered_exactly():
+    rng = np.random.default_rng(0)
+    target = rng.integers(1, 5, 80)
+    best = target + rng.uniform(-0.4, 0.4, 80)  # category c lives in (c - 0.4, c + 0.4)
+    thr, acc = fit_thresholds(best, target)
+    assert acc == 1.0 and thr[0] < thr[1] < thr[2]
+    assert np.array_equal(categorize(best, thr), target)
+    # ties go to the widest margins: thresholds sit between the categories' clouds
+    np.testing.assert_allclose(thr, [1.5, 2.5, 3.5], atol=0.25)
+
+
+def test_noisy_outputs_beat_a_constant_guess_and_nan_is_ignored():
+    rng = np.random.default_rng(1)
+    target = rng.integers(1, 5, 200)
+    best = target + rng.normal(0, 0.6, 200)
+    best[:5] = np.nan
+    _, acc = fit_thresholds(best, target)
+    assert acc > max(np.mean(target[5:] == c) for c in range(1, 5)) + 0.2
+
+
+def test_best_per_tool_takes_the_max_and_skips_failures():
+    out = np.array([0.1, np.nan, 0.5, np.nan, np.nan])
+    tool = np.array([0, 0, 0, 1, 2])
+    best = best_per_tool(out, tool, 3)
+    assert best[0] == 0.5 and np.isnan(best[1]) and np.isnan(best[2])
+
+
+def test_shipped_calibration_is_valid():
+    if not CALIBRATION_FILE.is_file():
+        pytest.skip("no calibration file")
+    cal = json.loads(CALIBRATION_FILE.read_text())
+    assert cal["version"] >= 1
+    for task, entry in cal["tasks"].items():
+        assert task in TASK_NAMES
+        t = entry["thresholds"]
+        assert len(t) == 3 and t[0] < t[1] < t[2] and 0 <= entry["accuracy"] <= 1
+        assert thresholds(task) == tuple(t)
