@@ -12,6 +12,7 @@ Metric 1 and seconds per tool are reported). Each configuration is a resumable
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -43,6 +44,8 @@ def main() -> None:
             "overall": {k: s["overall"].get(k) for k in KEYS},
             "tasks": {t: {k: m.get(k) for k in KEYS if k != "seconds"} for t, m in s["tasks"].items()},
         }
+        if args.json:  # after every configuration, so an interrupted run keeps what it measured
+            Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
     emit(res, args.json)
 
 
