@@ -15,7 +15,8 @@ _GRASP, _ACTION, _OTHER = "#d62728", "#2ca02c", "#b0b0b0"
 _MAX_DRAWN = 4000
 
 
-def _grid(sq, nu: int = 16, nv: int = 32) -> np.ndarray:
+def _grid(sq) -> np.ndarray:
+    """``(nu + 1, nv + 1, 3)`` closed surface grid of one SQ (m), as ``ptool fit --png`` draws it."""
     from ptool_jax._plot import _surface_grid
 
     return _surface_grid(sq)

@@ -68,7 +68,6 @@ def test_seed_regions_are_spheres_with_enough_points():
 def test_union_fit_prefers_the_pair_that_explains_the_tool():
     pts, _ = _cloud(n=500)
     wrong = HEAD.replace(centre=jnp.array([0.0, 0.0, -0.05]))
-    sqs = pt.Superquadric.stack([HANDLE, HEAD, wrong]) if hasattr(pt.Superquadric, "stack") else None
     from ptool_jax._superquadric import stack
 
     sqs = stack([HANDLE, HEAD, wrong])
