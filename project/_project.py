@@ -209,8 +209,9 @@ def _assess(shared: _Shared, task: str | TaskFunctionLike, mass: float, weights:
     if hasattr(tf, "output_bounds"):
         raw = np.clip(raw, *tf.output_bounds())  # no more than the training data showed
     inside = _domain(tf, c.features)
+    n_in_domain = int(inside.sum())  # reported as is: 0 means the vote below is over extrapolations
     if not inside.any():
-        inside[:] = True  # nothing in the training box: vote over all, and say so
+        inside[:] = True  # nothing in the training box: vote over all
     vote = np.full(len(raw), -np.inf)
     vote[inside] = _vote(c.fit[inside], raw[inside], weights)
     order = np.argsort(-vote, kind="stable")
@@ -258,7 +259,7 @@ def _assess(shared: _Shared, task: str | TaskFunctionLike, mass: float, weights:
         ptool=ptool, vector=vector, grasp_sq=g_sq, action_sq=a_sq, single_part=single, grasp_indices=gi,
         action_indices=ai, pose=_task_pose(vector, R, t, name) if name in TASK_NAMES else np.eye(4),
         mass=mass, com=R @ np.asarray(mp.com) + t, inertia=R @ np.asarray(mp.inertia) @ R.T,
-        alternatives=alternatives, mode=mode, n_candidates=len(c.fit), n_in_domain=int(inside.sum()),
+        alternatives=alternatives, mode=mode, n_candidates=len(c.fit), n_in_domain=n_in_domain,
         seconds=seconds,
     )
 
