@@ -41,6 +41,7 @@ import numpy as np
 
 from .._geometry import attach_tool
 from .._types import Measurement, ToolGeometry
+from ._common import checked_perturbation, new_spec, rotvec_quat
 
 __all__ = [
     "NAME",
@@ -101,13 +102,6 @@ _TOOL_BODY = "tool"
 _ELBOW = "elbow"
 
 
-def _rotvec_quat(rv: np.ndarray) -> np.ndarray:
-    angle = float(np.linalg.norm(rv))
-    if angle < 1e-12:
-        return np.array([1.0, 0.0, 0.0, 0.0])
-    return np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * np.asarray(rv, float) / angle])
-
-
 def _box_corners(tool: ToolGeometry) -> np.ndarray:
     return np.array([[x, y, z] for x in (tool.lower[0], tool.upper[0]) for y in (tool.lower[1], tool.upper[1])
                      for z in (tool.lower[2], tool.upper[2])])
@@ -129,17 +123,10 @@ def build_spec(tool: ToolGeometry, perturbation: np.ndarray | None = None) -> mu
       perturbation: ``(6,)`` tool pose offset ``(dx, dy, dz m, rx, ry, rz rad)``
         (rotation vector about the grasp centre), ``None`` = zeros.
     """
-    if len(tool.geom_type) != N_TOOL_GEOMS:
-        raise ValueError(f"{NAME} needs a ToolGeometry with {N_TOOL_GEOMS} geoms, got {len(tool.geom_type)}")
-    p = np.zeros(6) if perturbation is None else np.asarray(perturbation, float)
-    if p.shape != (6,):
-        raise ValueError(f"perturbation must have shape (6,), got {p.shape}")
+    p = checked_perturbation(NAME, N_TOOL_GEOMS, tool, perturbation)
 
-    spec = mujoco.MjSpec()
-    spec.modelname = NAME
+    spec = new_spec(NAME, TIMESTEP, GRAVITY)
     opt = spec.option
-    opt.timestep = TIMESTEP
-    opt.gravity = [0.0, 0.0, GRAVITY]
     opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     opt.solver = mujoco.mjtSolver.mjSOL_CG
     opt.iterations = SOLVER_ITERATIONS
@@ -162,7 +149,7 @@ def build_spec(tool: ToolGeometry, perturbation: np.ndarray | None = None) -> mu
                        contype=0, conaffinity=_TOOL_BIT, condim=CONDIM, friction=[COLUMN_FRICTION, 0.005, 0.0001],
                        rgba=[0.9, 0.6, 0.3, 1])
 
-    quat = _rotvec_quat(p[3:])
+    quat = rotvec_quat(p[3:])
     R = np.zeros(9)
     mujoco.mju_quat2Mat(R, quat)
     R = R.reshape(3, 3)

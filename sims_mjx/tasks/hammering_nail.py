@@ -25,6 +25,7 @@ import numpy as np
 
 from .._geometry import attach_tool
 from .._types import Measurement, ToolGeometry
+from ._common import new_spec
 
 __all__ = ["NAME", "N_TOOL_GEOMS", "TIMESTEP", "N_STEPS", "RECORD_EVERY", "THRESHOLDS", "build_spec",
            "controls", "measure"]
@@ -97,11 +98,8 @@ def elbow_position(tool: ToolGeometry) -> np.ndarray:
 def build_spec(tool: ToolGeometry, perturbation: np.ndarray) -> mujoco.MjSpec:
     """The scene for one tool; ``perturbation`` ``(6,)`` offsets the tool in the arm frame (m, rad)."""
     p = np.asarray(perturbation, float)
-    spec = mujoco.MjSpec()
-    spec.modelname = NAME
+    spec = new_spec(NAME, TIMESTEP, GRAVITY)
     o = spec.option
-    o.timestep = TIMESTEP
-    o.gravity = [0.0, 0.0, GRAVITY]
     # enough solver iterations for the impact to converge (with 4, C's Newton stops early
     # and the hammer bounces off; converged C and MJX agree)
     o.iterations = SOLVER_ITERATIONS

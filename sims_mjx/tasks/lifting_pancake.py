@@ -32,6 +32,7 @@ import numpy as np
 
 from .._geometry import attach_tool
 from .._types import Measurement, ToolGeometry
+from ._common import new_spec
 
 __all__ = ["NAME", "N_TOOL_GEOMS", "TIMESTEP", "N_STEPS", "RECORD_EVERY", "THRESHOLDS", "build_spec",
            "controls", "measure", "lift_speed"]
@@ -140,11 +141,8 @@ def lift_speed(mass: float) -> float:
 def build_spec(tool: ToolGeometry, perturbation: np.ndarray) -> mujoco.MjSpec:
     """The scene for one tool; ``perturbation`` ``(6,)`` offsets the tool in the elbow frame (m, rad)."""
     p = np.asarray(perturbation, float)
-    spec = mujoco.MjSpec()
-    spec.modelname = NAME
+    spec = new_spec(NAME, TIMESTEP, GRAVITY)
     o = spec.option
-    o.timestep = TIMESTEP
-    o.gravity = [0.0, 0.0, GRAVITY]
     o.iterations = 10
     o.ls_iterations = 10
     o.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST

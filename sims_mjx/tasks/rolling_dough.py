@@ -48,6 +48,7 @@ import numpy as np
 
 from .._geometry import attach_tool
 from .._types import Measurement, ToolGeometry
+from ._common import checked_perturbation, new_spec, rotvec_quat
 
 __all__ = [
     "NAME",
@@ -131,15 +132,6 @@ def _element_centre(i: int, j: int) -> tuple[float, float]:
     return DOUGH_X0 + (i + 0.5) * sx, (j - 0.5 * (GRID - 1)) * sy
 
 
-def _rotvec_quat(rv: np.ndarray) -> np.ndarray:
-    """``(3,)`` rotation vector (rad) -> ``(4,)`` wxyz quaternion."""
-    angle = float(np.linalg.norm(rv))
-    if angle < 1e-12:
-        return np.array([1.0, 0.0, 0.0, 0.0])
-    axis = np.asarray(rv, float) / angle
-    return np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * axis])
-
-
 def _quat_mat(q: np.ndarray) -> np.ndarray:
     m = np.zeros(9)
     mujoco.mju_quat2Mat(m, np.asarray(q, float))
@@ -149,7 +141,7 @@ def _quat_mat(q: np.ndarray) -> np.ndarray:
 def _placed_pose(tool: ToolGeometry, perturbation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Tool body position ``(3,)`` and quaternion ``(4,)`` at the start (see module docstring)."""
     p = np.asarray(perturbation, float).reshape(6)
-    quat = _rotvec_quat(p[3:])
+    quat = rotvec_quat(p[3:])
     R = _quat_mat(quat)
     corners = np.array([[x, y, z] for x in (tool.lower[0], tool.upper[0]) for y in (tool.lower[1], tool.upper[1])
                         for z in (tool.lower[2], tool.upper[2])])
@@ -170,17 +162,10 @@ def build_spec(tool: ToolGeometry, perturbation: np.ndarray | None = None) -> mu
       perturbation: ``(6,)`` tool pose offset ``(dx, dy, dz m, rx, ry, rz rad)`` (a
         rotation vector about the grasp centre), ``None`` = zeros.
     """
-    if len(tool.geom_type) != N_TOOL_GEOMS:
-        raise ValueError(f"{NAME} needs a ToolGeometry with {N_TOOL_GEOMS} geoms, got {len(tool.geom_type)}")
-    perturbation = np.zeros(6) if perturbation is None else np.asarray(perturbation, float)
-    if perturbation.shape != (6,):
-        raise ValueError(f"perturbation must have shape (6,), got {perturbation.shape}")
+    perturbation = checked_perturbation(NAME, N_TOOL_GEOMS, tool, perturbation)
 
-    spec = mujoco.MjSpec()
-    spec.modelname = NAME
+    spec = new_spec(NAME, TIMESTEP, GRAVITY)
     opt = spec.option
-    opt.timestep = TIMESTEP
-    opt.gravity = [0.0, 0.0, GRAVITY]
     opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
     opt.iterations = 4

@@ -42,6 +42,7 @@ import numpy as np
 
 from .._geometry import attach_tool
 from .._types import Measurement, ToolGeometry
+from ._common import checked_perturbation, new_spec, rotvec_quat
 
 __all__ = [
     "NAME",
@@ -112,8 +113,6 @@ _TOOL_BODY = "tool"
 
 def _add_options(spec: mujoco.MjSpec) -> None:
     opt = spec.option
-    opt.timestep = TIMESTEP
-    opt.gravity = [0.0, 0.0, GRAVITY]
     opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     opt.solver = SOLVER
     opt.iterations = SOLVER_ITERATIONS
@@ -173,7 +172,7 @@ def _lattice() -> np.ndarray:
 @lru_cache(maxsize=1)
 def settled_grains() -> np.ndarray:
     """``(N_GRAINS, 3)`` m: grain centres of the settled pile (computed once per process)."""
-    spec = mujoco.MjSpec()
+    spec = new_spec(f"{NAME}_settle", TIMESTEP, GRAVITY)
     _add_options(spec)
     _add_box(spec)
     _add_grains(spec, _lattice())
@@ -186,13 +185,6 @@ def settled_grains() -> np.ndarray:
         raise RuntimeError("the grain pile did not settle inside the box; check the grain constants")
     pos.flags.writeable = False
     return pos
-
-
-def _rotvec_quat(rv: np.ndarray) -> np.ndarray:
-    angle = float(np.linalg.norm(rv))
-    if angle < 1e-12:
-        return np.array([1.0, 0.0, 0.0, 0.0])
-    return np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * np.asarray(rv, float) / angle])
 
 
 def _action_bottom(tool: ToolGeometry) -> tuple[np.ndarray, float]:
@@ -235,13 +227,8 @@ def build_spec(tool: ToolGeometry, perturbation: np.ndarray | None = None) -> mu
       perturbation: ``(6,)`` tool pose offset ``(dx, dy, dz m, rx, ry, rz rad)`` relative
         to the elbow (rotation vector about the grasp centre), ``None`` = zeros.
     """
-    if len(tool.geom_type) != N_TOOL_GEOMS:
-        raise ValueError(f"{NAME} needs a ToolGeometry with {N_TOOL_GEOMS} geoms, got {len(tool.geom_type)}")
-    p = np.zeros(6) if perturbation is None else np.asarray(perturbation, float)
-    if p.shape != (6,):
-        raise ValueError(f"perturbation must have shape (6,), got {p.shape}")
-    spec = mujoco.MjSpec()
-    spec.modelname = NAME
+    p = checked_perturbation(NAME, N_TOOL_GEOMS, tool, perturbation)
+    spec = new_spec(NAME, TIMESTEP, GRAVITY)
     _add_options(spec)
     _add_box(spec)
     _add_grains(spec, settled_grains())
@@ -251,7 +238,7 @@ def build_spec(tool: ToolGeometry, perturbation: np.ndarray | None = None) -> mu
     elbow.add_joint(name=_ELBOW, type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0.0, 1.0, 0.0])
     elbow.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.01, 0, 0], mass=0.05, contype=0, conaffinity=0,
                    rgba=[0.3, 0.3, 0.3, 1])
-    body = attach_tool(elbow, tool, name=_TOOL_BODY, pos=[ELBOW_ARM + p[0], p[1], p[2]], quat=_rotvec_quat(p[3:]),
+    body = attach_tool(elbow, tool, name=_TOOL_BODY, pos=[ELBOW_ARM + p[0], p[1], p[2]], quat=rotvec_quat(p[3:]),
                        contype=_TOOL_BIT, conaffinity=0, friction=(TOOL_FRICTION, 0.005, 0.0001),
                        condim=CONDIM)
     bottom, reach = _action_bottom(tool)
