@@ -100,7 +100,10 @@ def main() -> None:
         calib["note"] = ("thresholds fitted by benchmarks/sims_calibration.py on the authors' reference p-tools of "
                          "the 116 ToolWeb meshes (each tool's best p-tool)")
         CALIBRATION_FILE.write_text(json.dumps(calib, indent=1) + "\n")
-    emit(out, str(Path(__file__).resolve().parent / "results" / "sims_calibration.json"))
+    path = Path(__file__).resolve().parent / "results" / "sims_calibration.json"
+    if path.is_file():  # keep the other tasks' entries of an earlier run
+        out["tasks"] = {**json.loads(path.read_text()).get("tasks", {}), **out["tasks"]}
+    emit(out, str(path))
 
 
 if __name__ == "__main__":

@@ -91,6 +91,11 @@ def main() -> None:
                 "previous_thresholds": list(old), "how": "benchmarks/task_function_calibration.py: best predicted "
                 "output over each ToolWeb tool's p-tools (ptool's extraction)"}
             tf.save(MODELS / f"{task}.npz")
+    out = Path(args.out)
+    if out.is_file():  # keep the other tasks' entries of an earlier run
+        import json
+
+        res["tasks"] = {**json.loads(out.read_text()).get("tasks", {}), **res["tasks"]}
     emit(res, args.out)
 
 

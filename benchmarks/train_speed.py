@@ -11,7 +11,8 @@ What it measures:
   (``tracemalloc``, numpy arrays only: XLA's own buffers are invisible to it).
 - ``predict``: :meth:`TaskFunction.predict` throughput (p-tools/s, best of 3 after a
   compile call) at batches 1e4 and 1e5 of 31-number inputs, in float64 and float32,
-  for the 5000-point model and, when shipped, the Gazebo cutting model (~1100 points).
+  for the 5000-point synthetic model and the shipped hammering (5000 points) and cutting
+  (2006 points) models.
 
 Goal (issue 4): training under 15 minutes per task; prediction above 1e5 p-tools/s.
 
@@ -108,10 +109,11 @@ def main() -> int:
         "goal": {"train_s_max": 900, "predict_per_s_min": 1e5},
     }
     models = {f"synthetic_n{r.n_train}": r.task_function}
-    try:
-        models["gazebo_cutting_lasagna"] = train.TaskFunction.load("cutting_lasagna")
-    except FileNotFoundError:
-        pass
+    for task in ("hammering_nail", "cutting_lasagna"):  # shipped models (5000 and ~2000 points)
+        try:
+            models[f"shipped_{task}"] = train.TaskFunction.load(task)
+        except FileNotFoundError:
+            pass
     for name, tf in models.items():
         row = {"n_train_points": int(tf.x_train.shape[0]), "kept_dims": int(len(tf.kept))}
         for b in batches:

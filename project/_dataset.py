@@ -11,7 +11,10 @@ from typing import Sequence
 
 import numpy as np
 
+import ptool_jax as pt
+
 from ._project import ProjectionResult, project_tasks
+from ._task_functions import resolve_task_function
 
 __all__ = ["result_to_dict", "project_dataset"]
 
@@ -72,11 +75,15 @@ def project_dataset(paths: Sequence[str | os.PathLike], tasks: Sequence, masses:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     kw = {k: v for k, v in project_kwargs.items() if k != "progress"}
+    # a result is reused only with the same task functions (a retrained model or new
+    # thresholds changes its fingerprint) and the same ptool version
+    fingerprints = [getattr(tf, "fingerprint", lambda: None)() for _, tf in map(resolve_task_function, tasks)]
     results: dict[str, dict] = {}
     for path, mass in progress_bar(list(zip(paths, masses)), total=len(paths), enabled=progress,
                                    desc="projecting tools", unit="tool"):
         name = Path(path).stem
         settings = {"tasks": [t if isinstance(t, str) else f"{getattr(t, 'task', 'custom')}:{id(t)}" for t in tasks],
+                    "task_functions": fingerprints, "ptool": pt.__version__,
                     "mass": float(mass), "file": Path(path).name,
                     **{k: (v if isinstance(v, (int, float, str, bool, type(None))) else repr(v))
                        for k, v in sorted(kw.items())}}

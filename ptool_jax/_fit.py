@@ -54,6 +54,12 @@ __all__ = [
 
 #: Names of the four sub-fits, in the order of ``FitResult.sub_scores``.
 SUBFITS = ("plain", "tapered", "bent", "paraboloid")
+#: Resampling grids (cells along the profile, around z) of the surface samples behind the
+#: scores: the final ``D(P,S) + D(S,P)`` of each sub-fit (n_points samples) and the coarse
+#: comparison of starts (n_lm_points samples). About one cell per sample is enough for a
+#: distance score and costs half (a third) of the default 48 x 96 grid (measured).
+SCORE_GRID = (24, 48)
+COARSE_SCORE_GRID = (16, 32)
 #: A more complex sub-fit is chosen only if its score beats a simpler one's by more than this fraction.
 SIMPLER_WITHIN = 0.01
 
@@ -415,22 +421,24 @@ def _init(half, R0, kind, e_init):
     return x.at[_E].set(jnp.asarray(e_init, half.dtype))
 
 
-def fit_points(points: jax.Array, mask: jax.Array, key: jax.Array, config: FitConfig = FitConfig()) -> FitResult:
-    """Fit one SQ to one padded cloud (pure, jit/vmap friendly).
+class _Solved(NamedTuple):
+    """The solver's output for one cloud, before scoring (internal)."""
 
-    Args:
-      points: ``(N, 3)`` float, metres, cloud frame; rows with ``mask == 0`` are padding.
-        Points should be in random order: the LM uses the first ``config.n_lm_points``
-        valid rows (:func:`prepare_clouds` shuffles).
-      mask: ``(N,)`` 1 for valid points; at least ~20 valid points.
-      key: PRNG key (surface sampling for the scores).
-      config: static :class:`FitConfig`.
-    Returns:
-      :class:`FitResult` in the cloud frame.
-    """
+    sqs: Superquadric  # (4,) the best fit of each sub-fit (order of SUBFITS), cloud frame
+    keys: jax.Array  # (4,) PRNG keys of their surface samples for the scores
+
+
+def _inliers(points: jax.Array, mask: jax.Array, config: FitConfig) -> jax.Array:
+    """Phase 1 of :func:`fit_points`: the non-outlier mask ``(N,)`` (an ``(N, N)`` distance matrix)."""
+    mask = mask.astype(points.dtype)
+    return _sparse_point_filter(points, mask) if config.robust else mask
+
+
+def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig) -> _Solved:
+    """Phase 2 of :func:`fit_points`: the coarse and fine LM stages of all sub-fits.
+
+    Works on at most ``config.n_lm_points`` points, so it batches well under ``vmap``."""
     dtype = points.dtype
-    mask = mask.astype(dtype)
-    inl = _sparse_point_filter(points, mask) if config.robust else mask
     mu, V, L, q, half = _pca_frame(points, inl)
     q = (points - mu) @ V / L
     # valid rows first (stable order): the first m feed the LM, the first m0 the coarse stage
@@ -456,7 +464,7 @@ def fit_points(points: jax.Array, mask: jax.Array, key: jax.Array, config: FitCo
         eye, zero, one = jnp.eye(3, dtype=dtype), jnp.zeros(3, dtype), jnp.asarray(1.0, dtype)
 
         def one_start(x, R, k):
-            S = sample_surface(_to_sq(x, R, kind, eye, zero, one), k, m).points
+            S = sample_surface(_to_sq(x, R, kind, eye, zero, one), k, m, COARSE_SCORE_GRID).points
             return symmetric_distance(q_lm, w_lm, S)
 
         return jax.lax.map(lambda a: one_start(*a), (xs, Rs, jax.random.split(key, xs.shape[0])))
@@ -507,15 +515,13 @@ def fit_points(points: jax.Array, mask: jax.Array, key: jax.Array, config: FitCo
     Rs = jnp.stack([Re, Rt, Rb, Rp])
     kinds = jnp.array([SUPERELLIPSOID] * 3 + [SUPERPARABOLOID if use["paraboloid"] else SUPERELLIPSOID], jnp.int32)
     sqs = jax.vmap(lambda x, R, k: _to_sq(x, R, k, V, mu, L))(xs, Rs, kinds)
-    # scores: the paper's D(P,S) + D(S,P) with S as large as the cloud's size limit
-    keys = jax.random.split(key, 4)
+    return _Solved(sqs, jax.random.split(key, 4))
 
-    # lax.map, not vmap: a batched (4, N, N) distance tensor is several times slower on CPU
-    def both(a):
-        S = sample_surface(a[0], a[1], config.n_points).points
-        return _scores(points, mask, inl, S)
 
-    scores, inlier_scores = jax.lax.map(both, (sqs, keys))
+def _select(mask: jax.Array, sqs: Superquadric, scores: jax.Array, inlier_scores: jax.Array,
+            config: FitConfig) -> FitResult:
+    """Phase 4 of :func:`fit_points`: choose the sub-fit from the scores of phase 3 (:func:`_score`)."""
+    use = {name: name in config.subfits for name in SUBFITS}
     # choose by the score on the filtered points (robust to isolated outliers), report the paper's
     allowed = jnp.array([use[name] for name in SUBFITS])
     cand = jnp.where(allowed, inlier_scores, jnp.inf)
@@ -524,7 +530,37 @@ def fit_points(points: jax.Array, mask: jax.Array, key: jax.Array, config: FitCo
     best = jnp.argmax(cand <= (1.0 + SIMPLER_WITHIN) * jnp.min(cand))
     scores = jnp.where(allowed, scores, jnp.inf)
     sq = jax.tree.map(lambda v: v[best], sqs)
-    return FitResult(sq, scores[best], sqs, scores, best, jnp.sum(mask).astype(jnp.int32))
+    return FitResult(sq, scores[best], sqs, scores, best, jnp.sum(mask > 0).astype(jnp.int32))
+
+
+def _score(points: jax.Array, mask: jax.Array, inl: jax.Array, sq: Superquadric, key: jax.Array,
+           config: FitConfig) -> tuple[jax.Array, jax.Array]:
+    """Phase 3 of :func:`fit_points`: the paper's ``D(P,S) + D(S,P)`` of one sub-fit, with ``S``
+    as large as the cloud's size limit, on all valid points and on the inliers (an ``(N, N)``
+    distance matrix)."""
+    S = sample_surface(sq, key, config.n_points, SCORE_GRID).points
+    return _scores(points, mask.astype(points.dtype), inl, S)
+
+
+def fit_points(points: jax.Array, mask: jax.Array, key: jax.Array, config: FitConfig = FitConfig()) -> FitResult:
+    """Fit one SQ to one padded cloud (pure, jit/vmap friendly).
+
+    Args:
+      points: ``(N, 3)`` float, metres, cloud frame; rows with ``mask == 0`` are padding.
+        Points should be in random order: the LM uses the first ``config.n_lm_points``
+        valid rows (:func:`prepare_clouds` shuffles).
+      mask: ``(N,)`` 1 for valid points; at least ~20 valid points.
+      key: PRNG key (surface sampling for the scores).
+      config: static :class:`FitConfig`.
+    Returns:
+      :class:`FitResult` in the cloud frame.
+    """
+    inl = _inliers(points, mask, config)
+    solved = _solve(points, inl, key, config)
+    # lax.map, not vmap: a batched (4, N, N) distance tensor is several times slower on CPU
+    scores, inlier_scores = jax.lax.map(lambda a: _score(points, mask, inl, a[0], a[1], config),
+                                        (solved.sqs, solved.keys))
+    return _select(mask, solved.sqs, scores, inlier_scores, config)
 
 
 # ----------------------------------------------------------------------------- host wrappers
@@ -554,24 +590,36 @@ def prepare_clouds(clouds: Sequence[np.ndarray], n_points: int = 1000, seed: int
 
 @partial(jax.jit, static_argnames=("config",))
 def _fit_batch(points: jax.Array, mask: jax.Array, keys: jax.Array, config: FitConfig) -> FitResult:
-    """Fit ``(B, N, 3)`` padded clouds (``keys`` ``(B,)``) one after another in one compiled call.
+    """Fit ``(B, N, 3)`` padded clouds (``keys`` ``(B,)``) in one compiled call: the same
+    computation as :func:`fit_points` on each cloud.
 
-    ``lax.map`` rather than ``vmap``: on CPU the batched distance matrices of a vmap
-    cost more than the vectorisation gains (measured); the host wrapper runs one such
-    call per core instead.
+    The LM solver (phase 2, at most ``n_lm_points`` points per cloud) is ``vmap``-ed over
+    the clouds: its many small operations then run once for the whole block (measured on
+    2 cores: the solver 2.5x and the whole fit 1.5x faster per cloud in blocks of 16 than
+    one cloud at a time). The phases with an
+    ``(N, N)`` distance matrix (outlier filter, scores) go one cloud at a time
+    (``lax.map``): batched, those tensors are several times slower on CPU.
     """
-    return jax.lax.map(lambda a: fit_points(a[0], a[1], a[2], config), (points, mask, keys))
+    B = points.shape[0]
+    inl = jax.lax.map(lambda a: _inliers(a[0], a[1], config), (points, mask))
+    solved = jax.vmap(lambda p, w, k: _solve(p, w, k, config))(points, inl, keys)
+    flat = jax.tree.map(lambda v: v.reshape((B * 4,) + v.shape[2:]), solved)
+    idx = jnp.repeat(jnp.arange(B), 4)
+    scores, inlier_scores = jax.lax.map(
+        lambda a: _score(points[a[0]], mask[a[0]], inl[a[0]], a[1], a[2], config), (idx, flat.sqs, flat.keys))
+    return jax.vmap(lambda w, s, sc, isc: _select(w, s, sc, isc, config))(
+        mask, solved.sqs, scores.reshape(B, 4), inlier_scores.reshape(B, 4))
 
 
 def _workers() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
 
 
-#: Block sizes (clouds per compiled call): two fixed ones, so any batch size reuses at
-#: most two compilations. Blocks are small because the clouds of a block are fitted one
-#: after another anyway (``lax.map``) and small blocks balance the cores (measured on 2
-#: cores: 200 clouds at 28 fits/s in blocks of 32, 35 fits/s in blocks of 4).
-BLOCK_SIZES = (1, 4)
+#: Block sizes (clouds per compiled call): three fixed ones, so any batch size reuses at
+#: most three compilations. The solver is vmapped over a block, which pays up to about
+#: 16 clouds (measured per cloud: blocks of 16 1.5x faster than blocks of 4, blocks of 32
+#: slower again); a batch uses the largest block that still gives every core work.
+BLOCK_SIZES = (1, 4, 16)
 
 
 def fit_superquadrics(
@@ -589,8 +637,9 @@ def fit_superquadrics(
     with a mask and fitted in blocks by one jit-compiled computation per block size
     (:data:`BLOCK_SIZES`; the last block is padded), ``workers`` blocks at a time on
     separate cores (default: all). Cloud ``i`` gets the key ``fold_in(key, i)``, so
-    results do not depend on the batch layout or the number of cores. The solver runs
-    in ``config.dtype``; results are float64.
+    results do not depend on the batch layout or the number of cores, up to rounding
+    (a vmapped block orders the solver's float32 arithmetic differently: ~0.1% of the
+    score). The solver runs in ``config.dtype``; results are float64.
 
     Returns:
       A batched :class:`FitResult` (leading axis = clouds, in input order).

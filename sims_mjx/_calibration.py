@@ -39,14 +39,19 @@ def best_per_tool(outputs: np.ndarray, tool_index: np.ndarray, n_tools: int) -> 
     return np.where(np.isfinite(best), best, np.nan)
 
 
-def fit_thresholds(best: np.ndarray, target: np.ndarray, grid: int = 48) -> tuple[tuple[float, float, float], float]:
-    """Thresholds ``t1 < t2 < t3`` maximising the accuracy of ``categorize(best)`` vs ``target``.
+def fit_thresholds(best: np.ndarray, target: np.ndarray, grid: int = 48, objective: str = "accuracy"
+                   ) -> tuple[tuple[float, float, float], float]:
+    """Thresholds ``t1 < t2 < t3`` maximising the agreement of ``categorize(best)`` with ``target``.
 
-    Candidates are midpoints between the sorted distinct outputs (thinned to ``grid``
-    quantiles, plus both ends); ties go to the widest margins (the median candidate
-    among the best). Tools with a NaN output or no target (0) are ignored.
-    Returns ``(thresholds, accuracy)``.
+    ``objective``: ``"accuracy"`` (fraction of tools in their target category) or
+    ``"balanced"`` (the mean over the target categories present of their accuracy, so a
+    rare category counts as much as a common one). Candidates are midpoints between the
+    sorted distinct outputs (thinned to ``grid`` quantiles, plus both ends); ties go to
+    the widest margins (the median candidate among the best). Tools with a NaN output or
+    no target (0) are ignored. Returns ``(thresholds, objective value)``.
     """
+    if objective not in ("accuracy", "balanced"):
+        raise ValueError(f"objective must be 'accuracy' or 'balanced', got {objective!r}")
     b = np.asarray(best, float)
     t = np.asarray(target, int)
     ok = np.isfinite(b) & (t >= 1)
@@ -57,20 +62,29 @@ def fit_thresholds(best: np.ndarray, target: np.ndarray, grid: int = 48) -> tupl
     mids = (u[1:] + u[:-1]) / 2 if len(u) > 1 else u
     cand = np.unique(np.concatenate([[u[0] - 1e-9, u[-1] + 1e-9],
                                      np.quantile(mids, np.linspace(0, 1, min(grid, len(mids))))]))
-    # category of each tool for each threshold position: below[k, i] = b_i >= cand[k]
-    above = (b[None, :] >= cand[:, None])
-    best_acc, best_sets = -1.0, []
     K = len(cand)
     if K < 3:
         raise ValueError("need at least two distinct outputs to place three thresholds")
+    # per-tool weight (the objective is the weighted count of hits over ``norm``):
+    # 1 each over n (accuracy), or 1/n_c each over the number of categories (balanced)
+    cats, counts = np.unique(t, return_counts=True)
+    if objective == "accuracy":
+        w, norm = np.ones(len(t)), float(len(t))
+    else:
+        w, norm = 1.0 / counts[np.searchsorted(cats, t)], float(len(cats))
+    above = (b[None, :] >= cand[:, None])  # above[k, i]: tool i reaches candidate k
+    best_val, best_sets = -1.0, []
     for i in range(K):
         for j in range(i + 1, K):
             c12 = 1 + above[i].astype(int) + above[j]
-            for k in range(j + 1, K):
-                acc = float(np.mean(c12 + above[k] == t))
-                if acc > best_acc + 1e-12:
-                    best_acc, best_sets = acc, [(i, j, k)]
-                elif abs(acc - best_acc) <= 1e-12:
-                    best_sets.append((i, j, k))
+            vals = ((c12[None, :] + above[j + 1:]) == t[None, :]) @ w  # every k > j at once
+            if len(vals) == 0:
+                continue
+            m = float(vals.max())
+            hits = [(i, j, j + 1 + int(k)) for k in np.flatnonzero(np.abs(vals - m) <= 1e-12)]
+            if m > best_val + 1e-12:
+                best_val, best_sets = m, hits
+            elif abs(m - best_val) <= 1e-12:
+                best_sets += hits
     i, j, k = best_sets[len(best_sets) // 2]
-    return (float(cand[i]), float(cand[j]), float(cand[k])), best_acc
+    return (float(cand[i]), float(cand[j]), float(cand[k])), best_val / norm

@@ -397,6 +397,7 @@ def tool_geometry(vector: np.ndarray, task, n_geoms: int | None = None, *, _mass
         mass=float(m), com=R @ com, inertia=R @ inertia @ R.T,
         action_centre=ga, action_axes=A, action_scale=action.scale.copy(),
         grasp_axes=R.copy(), grasp_scale=grasp.scale.copy(), lower=lo, upper=hi,
+        action_paraboloid=action.paraboloid,
     )
 
 

@@ -23,9 +23,18 @@ _VERSION = 1
 
 
 def _manifest(v: np.ndarray, task: str, chunk: int, engine: str, runs: int, seed: int) -> dict:
+    from .tasks import get_task
+
     h = hashlib.sha256(np.ascontiguousarray(v).tobytes()).hexdigest()
-    return {"version": _VERSION, "task": task, "n": int(len(v)), "chunk": int(chunk), "engine": engine,
-            "runs": int(runs), "seed": int(seed), "inputs_sha256": h}
+    man = {"version": _VERSION, "task": task, "n": int(len(v)), "chunk": int(chunk), "engine": engine,
+           "runs": int(runs), "seed": int(seed), "inputs_sha256": h}
+    # a task module bumps its SCENE_VERSION when its scene or measurement changes, so labels
+    # of the old scene are not resumed into the new one (version 1 is left out: the
+    # manifests written before versions existed stay valid)
+    scene = int(getattr(get_task(task), "SCENE_VERSION", 1))
+    if scene != 1:
+        man["scene_version"] = scene
+    return man
 
 
 def label_ptools(vectors, task: str, out_dir: str, chunk: int = DEFAULT_CHUNK, engine: str | None = None,

@@ -43,6 +43,7 @@ class ToolGeometry(NamedTuple):
     grasp_scale: np.ndarray  # (3,) m
     lower: np.ndarray  # (3,) m, lower corner of the active geoms' bounding box, task frame
     upper: np.ndarray  # (3,) m, upper corner
+    action_paraboloid: bool = False  # the action part is a superparaboloid (a concave head)
 
 
 class Measurement(NamedTuple):

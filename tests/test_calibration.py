@@ -30,6 +30,23 @@ def test_noisy_outputs_beat_a_constant_guess_and_nan_is_ignored():
     assert acc > max(np.mean(target[5:] == c) for c in range(1, 5)) + 0.2
 
 
+def test_balanced_objective_keeps_a_rare_category_that_accuracy_gives_up():
+    # 90 tools of category 1 overlapping 10 of category 4: accuracy alone is best served by
+    # calling (almost) everything 1; the balanced objective must still find the 4s
+    rng = np.random.default_rng(2)
+    target = np.r_[np.ones(90, int), np.full(10, 4)]
+    best = np.r_[rng.normal(0.0, 1.0, 90), rng.normal(2.0, 1.0, 10)]
+    thr_a, acc = fit_thresholds(best, target)
+    thr_b, bal = fit_thresholds(best, target, objective="balanced")
+    rec4 = lambda thr: np.mean(categorize(best[90:], thr) == 4)  # noqa: E731
+    rec1 = lambda thr: np.mean(categorize(best[:90], thr) == 1)  # noqa: E731
+    assert rec4(thr_b) > rec4(thr_a) and rec4(thr_b) >= 0.6
+    assert bal == pytest.approx((rec1(thr_b) + rec4(thr_b)) / 2)
+    assert acc >= np.mean(categorize(best, thr_b) == target)  # each objective is optimal for itself
+    with pytest.raises(ValueError, match="objective"):
+        fit_thresholds(best, target, objective="f1")
+
+
 def test_best_per_tool_takes_the_max_and_skips_failures():
     out = np.array([0.1, np.nan, 0.5, np.nan, np.nan])
     tool = np.array([0, 0, 0, 1, 2])

@@ -123,6 +123,18 @@ def test_results_do_not_depend_on_the_number_of_workers():
     np.testing.assert_allclose(np.asarray(one.sq.scale), np.asarray(two.sq.scale), rtol=1e-6)
 
 
+def test_a_vmapped_block_fits_each_cloud_as_a_block_of_one():
+    # 32 clouds on one worker run as two blocks of 16 (the solver vmapped over the block);
+    # 3 clouds run one per block: the same clouds and keys give the same fits up to float32
+    # rounding (the LM runs the same steps in another order: ~0.1% of the score)
+    rng = np.random.default_rng(9)
+    clouds = _clouds([random_sq(rng, "plain") for _ in range(32)], n=400)
+    block = pt.fit_superquadrics(clouds, 5, workers=1)
+    single = pt.fit_superquadrics(clouds[:3], 5, workers=1)
+    np.testing.assert_allclose(np.asarray(block.fit_score[:3]), np.asarray(single.fit_score), rtol=5e-3)
+    np.testing.assert_allclose(np.asarray(block.sq.scale[:3]), np.asarray(single.sq.scale), rtol=1e-2)
+
+
 @pytest.mark.parametrize(
     "bad, msg",
     [

@@ -210,3 +210,7 @@ def test_dataset_and_evaluate_resume(tmp_path):
     project.project_dataset(paths, [tf], [0.5, 0.5], tmp_path / "ds", n_seeds=4, n_radii=3, progress=False)
     assert st == [f.stat().st_mtime_ns for f in sorted((tmp_path / "ds").glob("*.json"))]
     assert len(files) == 2 and len(stamps) == 2
+    # a changed task function (retrained, new thresholds: a new fingerprint) is not served from the cache
+    tf.fingerprint = lambda: "retrained"
+    project.project_dataset(paths, [tf], [0.5, 0.5], tmp_path / "ds", n_seeds=4, n_radii=3, progress=False)
+    assert all(a != b for a, b in zip(st, [f.stat().st_mtime_ns for f in sorted((tmp_path / "ds").glob("*.json"))]))

@@ -35,7 +35,7 @@ def outputs() -> dict[tuple[str, str], float]:
     cases = {
         "rolling_dough": ("rolling_pin", "bottle", "fork"),
         "cutting_lasagna": ("knife", "bottle"),
-        "scooping_grains": ("bowl", "ladle", "knife"),
+        "scooping_grains": ("bowl", "ladle", "knife", "bottle", "hammer"),
     }
     out = {}
     for task, names in cases.items():
@@ -64,6 +64,12 @@ def test_bowl_or_ladle_scoops_more_than_knife(outputs):
     bowl, ladle, knife = (outputs["scooping_grains", n] for n in ("bowl", "ladle", "knife"))
     assert max(bowl, ladle) >= knife + 2, (bowl, ladle, knife)
     assert bowl >= 3  # a 14 cm bowl holds several 29 mm grains
+
+
+def test_grains_on_a_convex_head_are_not_scooped(outputs):
+    # a bottle or a hammer head can carry grains on its top, but holds none in a cavity
+    assert outputs["scooping_grains", "bottle"] == 0 and outputs["scooping_grains", "hammer"] == 0
+    assert outputs["scooping_grains", "bowl"] > outputs["scooping_grains", "bottle"]
 
 
 def test_categories_order(outputs):

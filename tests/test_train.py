@@ -85,6 +85,10 @@ def test_save_load_round_trip_identical(synthetic, tmp_path):
     assert tf2.metadata == json.loads(json.dumps(tf.metadata))
     np.testing.assert_array_equal(tf2.kept, tf.kept)
     np.testing.assert_array_equal(tf2.category(np.array([-2.0, -1.0, 0.5, 3.0])), [1, 2, 3, 4])
+    # the fingerprint survives the round trip and changes with the thresholds
+    assert tf2.fingerprint() == tf.fingerprint()
+    tf2.thresholds = tf2.thresholds + 0.1
+    assert tf2.fingerprint() != tf.fingerprint()
 
 
 def test_gradients_match_finite_differences(synthetic):

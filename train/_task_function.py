@@ -42,8 +42,19 @@ TASK_NAMES: tuple[str, ...] = ("hammering_nail", "lifting_pancake", "rolling_dou
                                "scooping_grains")
 _ARRAY_KEYS = ("x_train", "alpha", "kept", "x_mean", "x_std", "log_ell", "log_amp", "log_noise", "mean",
                "y_mean", "y_std", "thresholds")
-#: Default chunk (inputs per kernel block) of :meth:`TaskFunction.predict`.
+#: Default chunk (inputs per kernel block) of :func:`predict_features`.
 CHUNK = 8192
+#: Kernel entries per block that :meth:`TaskFunction.predict` aims for by default: a
+#: block of ~2.5e6 float64 entries (20 MB) stays in cache; one block of 8192 x 5000
+#: did not, and ran 2-2.5x slower (measured on 2 cores).
+BLOCK_ENTRIES = 2_500_000
+
+
+def auto_chunk(n_train: int) -> int:
+    """Inputs per kernel block for a model with ``n_train`` training points: a power of
+    two near ``BLOCK_ENTRIES / n_train``, between 256 and 8192."""
+    c = BLOCK_ENTRIES / max(int(n_train), 1)
+    return int(np.clip(2 ** int(np.round(np.log2(c))), 256, 8192))
 
 
 class TaskFunctionArrays(NamedTuple):
@@ -72,7 +83,9 @@ def _sq_dist(arr: TaskFunctionArrays, F: jax.Array) -> jax.Array:
 
 
 def _block(arr: TaskFunctionArrays, F: jax.Array) -> jax.Array:
-    return jnp.exp(-0.5 * _sq_dist(arr, F)) @ arr.w + arr.offset
+    # a fused multiply-and-reduce rather than a matrix-vector product: XLA then never
+    # writes the (b, n) kernel matrix to memory (1.3-1.6x faster on CPU, measured)
+    return jnp.sum(jnp.exp(-0.5 * _sq_dist(arr, F)) * arr.w, axis=-1) + arr.offset
 
 
 @partial(jax.jit, static_argnames=("chunk",))
@@ -206,16 +219,18 @@ class TaskFunction:
                 lambda a: jnp.asarray(a, jnp.int32 if a.dtype.kind == "i" else dtype), arr)
         return self._arrays[key]
 
-    def predict(self, features, *, precision: str = "float64", chunk: int = CHUNK) -> jax.Array:
+    def predict(self, features, *, precision: str = "float64", chunk: int | None = None) -> jax.Array:
         """Raw task output ``(...,)`` (the simulator's units) at ``features (..., 31)``.
 
-        Jitted (compiled once per input shape), batched, differentiable. ``precision=
+        Jitted (compiled once per input shape), batched, differentiable; evaluated in
+        blocks of ``chunk`` inputs (default :func:`auto_chunk` of the training size). ``precision=
         "float32"`` roughly doubles throughput on CPU, at errors up to ~1e-3 of the
         output's scale (cancellation among the GP weights): fine for ranking candidates,
         not for gradients.
         """
         if precision not in ("float64", "float32"):
             raise ValueError(f"precision must be 'float64' or 'float32', got {precision!r}")
+        chunk = auto_chunk(len(self.x_train)) if chunk is None else int(chunk)
         return predict_features(self.arrays(jnp.dtype(precision)), features, chunk=chunk)
 
     def predict_ptools(self, vectors, **kw) -> jax.Array:
@@ -234,13 +249,21 @@ class TaskFunction:
         Xs = (self.x_train - self.x_mean) / self.x_std
         return predict_variance(params, Xs, (F - self.x_mean) / self.x_std) * self.y_std**2
 
+    def fingerprint(self) -> str:
+        """A short hash of everything a prediction or category depends on (training inputs,
+        weights, hyperparameters, kept dimensions, thresholds): cached results keyed by it
+        go stale when the model or its thresholds change."""
+        return data_sha256(self.x_train, self.alpha, self.kept, self.x_mean, self.x_std, self.log_ell,
+                           self.log_amp, self.log_noise, self.mean, self.y_mean, self.y_std, self.thresholds)[:16]
+
     def category(self, raw) -> np.ndarray:
         """Affordance category ``1..4`` (int, same shape as ``raw``) from raw outputs."""
         return categorise(raw, self.thresholds)
 
-    def support(self, features, *, chunk: int = CHUNK) -> np.ndarray:
+    def support(self, features, *, chunk: int | None = None) -> np.ndarray:
         """``(b,)`` in (0, 1]: the kernel correlation of each input ``(b, 31)`` with its nearest
         training input (1 = on the data; below ~0.3 the prediction is mostly extrapolation)."""
+        chunk = auto_chunk(len(self.x_train)) if chunk is None else int(chunk)
         return np.asarray(support_features(self.arrays(jnp.float64), features, chunk=chunk))
 
     def input_bounds(self) -> tuple[np.ndarray, np.ndarray]:

@@ -24,13 +24,19 @@ Motion (open loop): a position servo (``SERVO_KP``, ``SERVO_KV``, torque limit
 1 rad/s to 0, then hold for the rest of the run (0.66 s) so loose grains settle or fall off. On the way down
 the head goes in back first; on the way up it moves opening first and scoops.
 
-Measurement: the number of grains whose *centre* is at least ``ABOVE_BOTTOM`` (15 mm)
-above the bottom of the action part (a site at its lowest point, read through a
-``framepos`` sensor) and within ``catch radius`` (the action part's horizontal reach
-plus a grain radius, stored as the size of the ``catch`` site) of it horizontally, at
-the end. Fails on NaN / an auto-reset (the clock sensor goes back), a blow-up (a grain
-beyond ``BLOWUP_DISTANCE`` of the box or faster than ``BLOWUP_SPEED``), or no grain moved
-by ``CONTACT_DEPTH`` ("no contact").
+Measurement: the number of grains *held in the action part's cavity* at the end: grains
+whose centre is at least ``ABOVE_BOTTOM`` (15 mm) above the bottom of the action part (a
+site at its lowest point, read through a ``framepos`` sensor), at most ``RIM_MARGIN`` (a
+grain radius: at least half the grain inside) above its rim (a ``rim`` site at the top of
+a superparaboloid head; a convex superellipsoid part has no cavity, so its rim site sits
+at its bottom and nothing counts), and within the action part's horizontal reach of its
+axis (the size of the ``catch`` site). Counting every grain above the bottom, as the
+original did, scored grains resting on the flat top of a bottle or a hammer's head as
+scooped: on ToolWeb's reference p-tools the best count per tool then ranked the tools
+against the human labels at Spearman -0.08 (bottles 62 grains, bowls 22;
+``benchmarks/sims_calibration.py``, scene version 1). Fails on NaN / an auto-reset (the
+clock sensor goes back), a blow-up (a grain beyond ``BLOWUP_DISTANCE`` of the box or
+faster than ``BLOWUP_SPEED``), or no grain moved by ``CONTACT_DEPTH`` ("no contact").
 """
 
 from __future__ import annotations
@@ -102,6 +108,9 @@ SERVO_KP = 300.0  # N m/rad
 SERVO_KV = 10.0  # N m s/rad (explicit, not a damping ratio: the same for every tool)
 SERVO_TORQUE = 50.0  # N m
 ABOVE_BOTTOM = 0.015  # m
+RIM_MARGIN = GRAIN_RADIUS  # m: a held grain's centre is at most this far above the rim
+#: Bumped when the scene or the measurement changes (labels of another version are not resumed).
+SCENE_VERSION = 2
 CONTACT_DEPTH = 0.005  # m
 BLOWUP_DISTANCE = 2.0  # m
 BLOWUP_SPEED = 20.0  # m/s
@@ -187,8 +196,10 @@ def settled_grains() -> np.ndarray:
     return pos
 
 
-def _action_bottom(tool: ToolGeometry) -> tuple[np.ndarray, float]:
-    """Lowest point of the action part (task frame, below its centre) and its horizontal reach (m)."""
+def _action_bottom(tool: ToolGeometry) -> tuple[np.ndarray, float, float]:
+    """Lowest point of the action part (task frame, below its centre), its horizontal reach
+    (m) and the height of its cavity's rim (m, task frame; the bottom's height for a convex
+    superellipsoid part, which holds nothing)."""
     sel = np.asarray(tool.active, bool) & (np.asarray(tool.part) == 1)
     if not sel.any():
         sel = np.asarray(tool.active, bool)
@@ -207,7 +218,8 @@ def _action_bottom(tool: ToolGeometry) -> tuple[np.ndarray, float]:
         lo, hi = np.minimum(lo, tool.pos[k] - ext), np.maximum(hi, tool.pos[k] + ext)
     c = np.asarray(tool.action_centre, float)
     reach = float(max(np.abs(lo[:2] - c[:2]).max(), np.abs(hi[:2] - c[:2]).max()))
-    return np.array([c[0], c[1], lo[2]]), reach
+    rim = float(hi[2]) if tool.action_paraboloid else float(lo[2])
+    return np.array([c[0], c[1], lo[2]]), reach, rim
 
 
 def elbow_target(t: np.ndarray) -> np.ndarray:
@@ -241,11 +253,13 @@ def build_spec(tool: ToolGeometry, perturbation: np.ndarray | None = None) -> mu
     body = attach_tool(elbow, tool, name=_TOOL_BODY, pos=[ELBOW_ARM + p[0], p[1], p[2]], quat=rotvec_quat(p[3:]),
                        contype=_TOOL_BIT, conaffinity=0, friction=(TOOL_FRICTION, 0.005, 0.0001),
                        condim=CONDIM)
-    bottom, reach = _action_bottom(tool)
+    bottom, reach, rim = _action_bottom(tool)
     body.add_site(name="action_bottom", pos=list(bottom), size=[0.005, 0, 0])
-    body.add_site(name="catch", pos=list(bottom), size=[reach + GRAIN_RADIUS, 0, 0], rgba=[0, 0, 0, 0])
-    spec.add_sensor(name="action_bottom", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_SITE,
-                    objname="action_bottom")
+    body.add_site(name="rim", pos=[bottom[0], bottom[1], rim], size=[0.005, 0, 0], rgba=[0, 0, 0, 0])
+    body.add_site(name="catch", pos=list(bottom), size=[reach, 0, 0], rgba=[0, 0, 0, 0])
+    for site in ("action_bottom", "rim"):
+        spec.add_sensor(name=site, type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_SITE,
+                        objname=site)
     spec.add_sensor(name="clock", type=mujoco.mjtSensor.mjSENS_CLOCK)
 
     act = spec.add_actuator(name="elbow", target=_ELBOW, trntype=mujoco.mjtTrn.mjTRN_JOINT)
@@ -278,9 +292,10 @@ def measure(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, sensordat
         return Measurement(float("nan"), True, "blow-up")
     if np.linalg.norm(centres - centres[0], axis=2).max() < CONTACT_DEPTH:
         return Measurement(float("nan"), True, "no contact")
-    sa = model.sensor("action_bottom").adr[0]
-    bottom = sensordata[-1, sa:sa + 3]
+    sa, sr = model.sensor("action_bottom").adr[0], model.sensor("rim").adr[0]
+    bottom, rim = sensordata[-1, sa:sa + 3], sensordata[-1, sr:sr + 3]
     radius = float(model.site("catch").size[0])
     c = centres[-1]
-    held = (c[:, 2] >= bottom[2] + ABOVE_BOTTOM) & (np.linalg.norm(c[:, :2] - bottom[:2], axis=1) <= radius)
+    held = ((c[:, 2] >= bottom[2] + ABOVE_BOTTOM) & (c[:, 2] <= rim[2] + RIM_MARGIN)
+            & (np.linalg.norm(c[:, :2] - bottom[:2], axis=1) <= radius))
     return Measurement(float(held.sum()), False, "")
