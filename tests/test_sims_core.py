@@ -9,7 +9,7 @@ import pytest
 
 import ptool_jax as pt
 import sims_mjx
-from sims_mjx import EXAMPLE_TOOLS, simulate, task_rotation, tool_geometry
+from sims_mjx import EXAMPLE_TOOLS, TASK_NAMES, simulate, task_rotation, tool_geometry
 from sims_mjx import _label, _simulate
 from sims_mjx._calibration import thresholds
 from sims_mjx._engines import SignatureError, check_signatures, rollout_mjx, rollout_mujoco
@@ -134,6 +134,19 @@ def test_signatures_equal_across_tools_and_mismatch_raises():
                                            "</worldbody></mujoco>")
     with pytest.raises(SignatureError):
         check_signatures([ms[0], other])
+
+
+@pytest.mark.parametrize("task", TASK_NAMES)
+def test_different_tools_share_one_batched_mjx_model(task):
+    # MJX keeps some fields static (numpy), e.g. site sizes: a tool-dependent value there
+    # would make every tool its own compilation and keep a batch from sharing a vmap
+    from sims_mjx._engines import _batch_models
+    from sims_mjx.tasks import get_task
+
+    mod = get_task(task)
+    models = _models(["hammer", "bowl", "knife"], mod)
+    check_signatures(models)
+    _batch_models(models)  # raises SignatureError on a static difference
 
 
 def test_engines_agree_on_hammering():

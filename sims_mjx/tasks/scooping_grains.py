@@ -27,16 +27,16 @@ the head goes in back first; on the way up it moves opening first and scoops.
 Measurement: the number of grains *held in the action part's cavity* at the end: grains
 whose centre is at least ``ABOVE_BOTTOM`` (15 mm) above the bottom of the action part (a
 site at its lowest point, read through a ``framepos`` sensor), at most ``RIM_MARGIN`` (a
-grain radius: at least half the grain inside) above its rim (a ``rim`` site at the top of
-a superparaboloid head; a convex superellipsoid part has no cavity, so its rim site sits
-at its bottom and nothing counts), and within the action part's horizontal reach of its
-axis (the size of the ``catch`` site). Counting every grain above the bottom, as the
-original did, scored grains resting on the flat top of a bottle or a hammer's head as
-scooped: on ToolWeb's reference p-tools the best count per tool then ranked the tools
-against the human labels at Spearman -0.08 (bottles 62 grains, bowls 22;
+grain radius: at least half the grain inside) above its rim (a ``rim`` site at the top of a
+superparaboloid head; a convex superellipsoid part has no cavity, so its rim site sits at
+its bottom and nothing counts), and within the action part's horizontal reach of its axis
+(the distance of the ``catch`` site from the bottom one). Counting every grain above the
+bottom, as the original did, scored grains resting on the flat top of a bottle or a hammer's
+head as scooped: on ToolWeb's reference p-tools the best count per tool then ranked the
+tools against the human labels at Spearman -0.08 (bottles 62 grains, bowls 22;
 ``benchmarks/sims_calibration.py``, scene version 1). Fails on NaN / an auto-reset (the
-clock sensor goes back), a blow-up (a grain beyond ``BLOWUP_DISTANCE`` of the box or
-faster than ``BLOWUP_SPEED``), or no grain moved by ``CONTACT_DEPTH`` ("no contact").
+clock sensor goes back), a blow-up (a grain beyond ``BLOWUP_DISTANCE`` of the box or faster
+than ``BLOWUP_SPEED``), or no grain moved by ``CONTACT_DEPTH`` ("no contact").
 """
 
 from __future__ import annotations
@@ -256,8 +256,11 @@ def build_spec(tool: ToolGeometry, perturbation: np.ndarray | None = None) -> mu
     bottom, reach, rim = _action_bottom(tool)
     body.add_site(name="action_bottom", pos=list(bottom), size=[0.005, 0, 0])
     body.add_site(name="rim", pos=[bottom[0], bottom[1], rim], size=[0.005, 0, 0], rgba=[0, 0, 0, 0])
-    body.add_site(name="catch", pos=list(bottom), size=[reach, 0, 0], rgba=[0, 0, 0, 0])
-    for site in ("action_bottom", "rim"):
+    # the catch radius is the distance of this site from the bottom one: a site's size is
+    # static in MJX, so a per-tool size would keep tools from sharing one batched model
+    body.add_site(name="catch", pos=[bottom[0] + reach, bottom[1], bottom[2]], size=[0.005, 0, 0],
+                  rgba=[0, 0, 0, 0])
+    for site in ("action_bottom", "rim", "catch"):
         spec.add_sensor(name=site, type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_SITE,
                         objname=site)
     spec.add_sensor(name="clock", type=mujoco.mjtSensor.mjSENS_CLOCK)
@@ -292,9 +295,9 @@ def measure(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, sensordat
         return Measurement(float("nan"), True, "blow-up")
     if np.linalg.norm(centres - centres[0], axis=2).max() < CONTACT_DEPTH:
         return Measurement(float("nan"), True, "no contact")
-    sa, sr = model.sensor("action_bottom").adr[0], model.sensor("rim").adr[0]
+    sa, sr, sc = (model.sensor(n).adr[0] for n in ("action_bottom", "rim", "catch"))
     bottom, rim = sensordata[-1, sa:sa + 3], sensordata[-1, sr:sr + 3]
-    radius = float(model.site("catch").size[0])
+    radius = float(np.linalg.norm(sensordata[-1, sc:sc + 3] - bottom))
     c = centres[-1]
     held = ((c[:, 2] >= bottom[2] + ABOVE_BOTTOM) & (c[:, 2] <= rim[2] + RIM_MARGIN)
             & (np.linalg.norm(c[:, :2] - bottom[:2], axis=1) <= radius))
