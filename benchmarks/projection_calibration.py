@@ -30,12 +30,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _baseline import emit, log  # noqa: E402
-from sims_calibration import HUMAN, ORIGINAL, gazebo, human, reference  # noqa: E402
+from sims_calibration import reference, targets  # noqa: E402
 
 import ptool_jax as pt  # noqa: E402
 from project import _metrics as metrics, project_dataset  # noqa: E402
 from sims_mjx import TASK_NAMES  # noqa: E402
-from sims_mjx._calibration import best_per_tool, fit_thresholds  # noqa: E402
+from sims_mjx._calibration import fit_thresholds  # noqa: E402
 from sims_mjx._simulate import categorize  # noqa: E402
 from train import TaskFunction  # noqa: E402
 
@@ -51,13 +51,6 @@ def toolweb_meshes(names: list[str], data: Path) -> list[Path | None]:
         hit = pt.match_label_name(n, stems)
         out.append(files[stems.index(hit)] if hit is not None else None)
     return out
-
-
-def targets(task: str, names: list[str], tool_ref: np.ndarray, data: Path) -> tuple[np.ndarray, str]:
-    if task in HUMAN:
-        return human(task, names, data), "human labels"
-    return (categorize(best_per_tool(gazebo(task, data), tool_ref, len(names)), ORIGINAL[task]),
-            "Gazebo outputs, original thresholds")
 
 
 def report(score: np.ndarray, target: np.ndarray, thr) -> dict:

@@ -61,6 +61,16 @@ def human(task: str, names: list[str], data: Path) -> np.ndarray:
     return target
 
 
+def targets(task: str, names: list[str], tool_ref: np.ndarray, data: Path) -> tuple[np.ndarray, str]:
+    """``(target category per tool (T,), what it is)``: the human labels (hammering, lifting,
+    scooping) or the categories the authors' Gazebo outputs imply with the original
+    thresholds (each tool's best reference p-tool; rolling, cutting)."""
+    if task in HUMAN:
+        return human(task, names, data), "human labels"
+    return (categorize(best_per_tool(gazebo(task, data), tool_ref, len(names)), ORIGINAL[task]),
+            "Gazebo outputs, original thresholds")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--labels", default="/tmp/ptool_labels", help="folder of the resumable simulation labels")
@@ -75,11 +85,7 @@ def main() -> None:
         r = label_ptools(V, task, f"{args.labels}/{task}", chunk=args.chunk, progress=False)
         best = best_per_tool(r.output, tool, len(names))
         y = gazebo(task, data)
-        if task in HUMAN:
-            target, source = human(task, names, data), "human labels (toolweb/labels)"
-        else:
-            target = categorize(best_per_tool(y, tool, len(names)), ORIGINAL[task])
-            source = "Gazebo outputs with the original thresholds"
+        target, source = targets(task, names, tool, data)
         thr, acc = fit_thresholds(best, target)
         ok = np.isfinite(best) & (target > 0)
         pred = categorize(best, thr)

@@ -21,7 +21,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _baseline import emit  # noqa: E402
-from sims_calibration import HUMAN, ORIGINAL, gazebo, human, reference  # noqa: E402
+from sims_calibration import reference, targets  # noqa: E402
 
 import ptool_jax as pt  # noqa: E402
 from sims_mjx import TASK_NAMES  # noqa: E402
@@ -67,11 +67,7 @@ def main() -> None:
     V, tool = our_ptools(args.ptools, names, masses)
     res = {"n_tools": len(names), "n_ptools": len(V), "tasks": {}}
     for task in args.tasks.split(","):
-        if task in HUMAN:
-            target, source = human(task, names, data), "human labels"
-        else:
-            target = categorize(best_per_tool(gazebo(task, data), tool_ref, len(names)), ORIGINAL[task])
-            source = "Gazebo outputs, original thresholds"
+        target, source = targets(task, names, tool_ref, data)
         tf = TaskFunction.load(task)
         old = tuple(float(x) for x in tf.thresholds)
         thr, acc, best = calibrate_thresholds(tf, V, tool, target)

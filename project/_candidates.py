@@ -39,6 +39,7 @@ class CandidateSet(NamedTuple):
     rotation: np.ndarray  # (K, 3, 3) canonical -> cloud
     translation: np.ndarray  # (K, 3) m, grasp centre in the cloud frame
     sqs: pt.Superquadric  # (M,) the seeded fits, cloud frame
+    alternatives: pt.Superquadric  # (M, 6) each seeded fit in the 6 action orientations
     sq_scores: np.ndarray  # (M,) m, each seeded fit's own score
     point_distance: np.ndarray  # (M, n) m, cloud point -> nearest surface sample of each SQ
     points: np.ndarray  # (n, 3) the (downsampled) cloud the scores use
@@ -178,5 +179,5 @@ def build_candidates(points: np.ndarray, regions: list[np.ndarray], fits: pt.Fit
     grasp = jax.tree.map(lambda v: v[g_idx], sqs)
     action = jax.tree.map(lambda v: v[a_idx, o_idx], alts)
     vec, feat, rot, trans = candidate_features(grasp, action, mass)
-    return CandidateSet(g_idx, a_idx, o_idx, fit_k, vec, feat, rot, trans, sqs, np.asarray(fits.fit_score),
+    return CandidateSet(g_idx, a_idx, o_idx, fit_k, vec, feat, rot, trans, sqs, alts, np.asarray(fits.fit_score),
                         np.asarray(d), np.asarray(P))

@@ -217,14 +217,14 @@ def _assess(shared: _Shared, task: str | TaskFunctionLike, mass: float, weights:
     order = np.argsort(-vote, kind="stable")
     t1 = time.perf_counter()
     best = int(order[0])
+    alts = c.alternatives
     g_sq = jax.tree.map(lambda v: v[c.grasp[best]], c.sqs)
-    a_sq = jax.tree.map(lambda v: v[c.action[best], c.orientation[best]], jax.vmap(pt.alternative_orientations)(c.sqs))
+    a_sq = jax.tree.map(lambda v: v[c.action[best], c.orientation[best]], alts)
     best_raw, best_fit, best_vote = float(raw[best]), float(c.fit[best]), float(vote[best])
     single = bool(c.grasp[best] == c.action[best])
     two = (c.grasp[order] != c.action[order]) & inside[order]
     k = order[two][: gradient.top_k]  # two-part candidates inside the training box
     if mode == "gradient" and len(k):
-        alts = jax.vmap(pt.alternative_orientations)(c.sqs)
         G = jax.tree.map(lambda v: v[c.grasp[k]], c.sqs)
         A = jax.tree.map(lambda v: v[c.action[k], c.orientation[k]], alts)
         mask = np.ones(len(c.points))

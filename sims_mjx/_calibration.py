@@ -75,11 +75,9 @@ def fit_thresholds(best: np.ndarray, target: np.ndarray, grid: int = 48, objecti
     above = (b[None, :] >= cand[:, None])  # above[k, i]: tool i reaches candidate k
     best_val, best_sets = -1.0, []
     for i in range(K):
-        for j in range(i + 1, K):
+        for j in range(i + 1, K - 1):
             c12 = 1 + above[i].astype(int) + above[j]
             vals = ((c12[None, :] + above[j + 1:]) == t[None, :]) @ w  # every k > j at once
-            if len(vals) == 0:
-                continue
             m = float(vals.max())
             hits = [(i, j, j + 1 + int(k)) for k in np.flatnonzero(np.abs(vals - m) <= 1e-12)]
             if m > best_val + 1e-12:

@@ -26,9 +26,9 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+from mujoco import rollout as mj_rollout
 
 from ptool_jax._cache import enable_compile_cache
-from mujoco import rollout as mj_rollout
 
 __all__ = ["ENGINES", "Trajectory", "SignatureError", "check_signatures", "rollout_mujoco", "rollout_mjx",
            "run_models", "enable_compile_cache"]

@@ -327,7 +327,9 @@ def _quat(R: np.ndarray) -> np.ndarray:
     return q
 
 
-def _geom_aabb(gtype: int, size: np.ndarray, pos: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def geom_aabb(gtype: int, size: np.ndarray, pos: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(lo (3,), hi (3,))``: the axis-aligned bounds of a box or capsule geom (MuJoCo
+    ``size``) at ``pos`` with rotation ``R`` (a sphere is a capsule of half-length 0)."""
     if gtype == _BOX:
         ext = np.abs(R) @ size
     else:  # capsule along its local z
@@ -388,7 +390,7 @@ def tool_geometry(vector: np.ndarray, task, n_geoms: int | None = None, *, _mass
                 if slot_type == t:
                     active[s] = True
                     size[s] = sz
-                    l_, h_ = _geom_aabb(t, sz, pw, Rw)
+                    l_, h_ = geom_aabb(t, sz, pw, Rw)
                     lo, hi = np.minimum(lo, l_), np.maximum(hi, h_)
                 else:
                     size[s] = (PADDING_SIZE, PADDING_SIZE, PADDING_SIZE if slot_type == _BOX else 0.0)

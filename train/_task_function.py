@@ -88,38 +88,38 @@ def _block(arr: TaskFunctionArrays, F: jax.Array) -> jax.Array:
     return jnp.sum(jnp.exp(-0.5 * _sq_dist(arr, F)) * arr.w, axis=-1) + arr.offset
 
 
+def _chunked(fn, F: jax.Array, chunk: int) -> jax.Array:
+    """``fn`` (``(c, 31) -> (c,)``) on ``F (b, 31)``, at most ``chunk`` rows at a time: larger
+    inputs are padded to a multiple of ``chunk`` and mapped block by block (``lax.map``), so
+    memory stays ``O(chunk * n)``."""
+    b = F.shape[0]
+    if b <= chunk:
+        return fn(F)
+    nc = -(-b // chunk)
+    Fp = jnp.concatenate([F, jnp.broadcast_to(F[:1], (nc * chunk - b, F.shape[1]))])
+    return jax.lax.map(fn, Fp.reshape(nc, chunk, -1)).reshape(-1)[:b]
+
+
 @partial(jax.jit, static_argnames=("chunk",))
 def support_features(arr: TaskFunctionArrays, features: jax.Array, chunk: int = CHUNK) -> jax.Array:
     """``(b,)`` the largest kernel correlation ``max_j exp(-d_j^2 / 2)`` of each input with a
     training input, in (0, 1]: near 1 on the data, near 0 where the GP only extrapolates."""
     F = jnp.asarray(features, arr.A.dtype).reshape(-1, len(FEATURE_NAMES))
-    b = F.shape[0]
-    nc = -(-b // chunk)
-    Fp = jnp.concatenate([F, jnp.broadcast_to(F[:1], (nc * chunk - b, F.shape[1]))])
-    d2 = jax.lax.map(lambda blk: jnp.min(_sq_dist(arr, blk), axis=1), Fp.reshape(nc, chunk, -1)).reshape(-1)[:b]
-    return jnp.exp(-0.5 * d2)
+    return jnp.exp(-0.5 * _chunked(lambda blk: jnp.min(_sq_dist(arr, blk), axis=1), F, chunk))
 
 
 @partial(jax.jit, static_argnames=("chunk",))
 def predict_features(arr: TaskFunctionArrays, features: jax.Array, chunk: int = CHUNK) -> jax.Array:
     """Raw task output ``(...,)`` at ``features (..., 31)``; pure, jitted, differentiable.
 
-    Inputs beyond ``chunk`` are padded to a multiple of it and mapped chunk by chunk
-    (``lax.map``), so memory stays ``O(chunk * n)``. Computes in ``arr``'s dtype.
+    Evaluated at most ``chunk`` inputs at a time (:func:`_chunked`), so memory stays
+    ``O(chunk * n)``. Computes in ``arr``'s dtype.
     """
     F = jnp.asarray(features, arr.A.dtype)
     if F.shape[-1] != len(FEATURE_NAMES):
         raise ValueError(f"features must have shape (..., {len(FEATURE_NAMES)}), got {F.shape}")
     batch = F.shape[:-1]
-    F = F.reshape(-1, F.shape[-1])
-    b = F.shape[0]
-    if b <= chunk:
-        out = _block(arr, F)
-    else:
-        nc = -(-b // chunk)
-        Fp = jnp.concatenate([F, jnp.broadcast_to(F[:1], (nc * chunk - b, F.shape[1]))])
-        out = jax.lax.map(partial(_block, arr), Fp.reshape(nc, chunk, -1)).reshape(-1)[:b]
-    return out.reshape(batch)
+    return _chunked(partial(_block, arr), F.reshape(-1, F.shape[-1]), chunk).reshape(batch)
 
 
 @jax.jit
@@ -277,13 +277,9 @@ class TaskFunction:
         """``(min, max)`` of the posterior mean at the training inputs (raw units): the
         range the model has evidence for. Cached."""
         if getattr(self, "_out_bounds", None) is None:
-            arr = self.arrays(jnp.float64)
-            vals = []
-            for s in range(0, len(self.x_train), 4096):
-                F = np.zeros((min(4096, len(self.x_train) - s), len(FEATURE_NAMES)))
-                F[:, self.kept] = self.x_train[s:s + 4096]
-                vals.append(np.asarray(_block(arr, jnp.asarray(F))))
-            v = np.concatenate(vals)
+            F = np.zeros((len(self.x_train), len(FEATURE_NAMES)))
+            F[:, self.kept] = self.x_train
+            v = np.asarray(self.predict(F))
             self._out_bounds = (float(v.min()), float(v.max()))
         return self._out_bounds
 

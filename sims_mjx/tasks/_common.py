@@ -7,7 +7,7 @@ import numpy as np
 
 from .._types import ToolGeometry
 
-__all__ = ["checked_perturbation", "new_spec", "rotvec_quat"]
+__all__ = ["box_corners", "checked_perturbation", "new_spec", "quat_mat", "rotvec_quat"]
 
 
 def checked_perturbation(name: str, n_geoms: int, tool: ToolGeometry, perturbation) -> np.ndarray:
@@ -37,3 +37,16 @@ def rotvec_quat(rv: np.ndarray) -> np.ndarray:
         return np.array([1.0, 0.0, 0.0, 0.0])
     axis = np.asarray(rv, float) / angle
     return np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * axis])
+
+
+def quat_mat(q: np.ndarray) -> np.ndarray:
+    """``(4,)`` wxyz quaternion -> ``(3, 3)`` rotation matrix."""
+    m = np.zeros(9)
+    mujoco.mju_quat2Mat(m, np.asarray(q, float))
+    return m.reshape(3, 3)
+
+
+def box_corners(tool: ToolGeometry) -> np.ndarray:
+    """``(8, 3)`` corners of the bounding box of the tool's active geoms (task frame, m)."""
+    return np.array([[x, y, z] for x in (tool.lower[0], tool.upper[0]) for y in (tool.lower[1], tool.upper[1])
+                     for z in (tool.lower[2], tool.upper[2])])

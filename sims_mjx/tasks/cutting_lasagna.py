@@ -41,7 +41,7 @@ import numpy as np
 
 from .._geometry import attach_tool
 from .._types import Measurement, ToolGeometry
-from ._common import checked_perturbation, new_spec, rotvec_quat
+from ._common import box_corners, checked_perturbation, new_spec, quat_mat, rotvec_quat
 
 __all__ = [
     "NAME",
@@ -102,11 +102,6 @@ _TOOL_BODY = "tool"
 _ELBOW = "elbow"
 
 
-def _box_corners(tool: ToolGeometry) -> np.ndarray:
-    return np.array([[x, y, z] for x in (tool.lower[0], tool.upper[0]) for y in (tool.lower[1], tool.upper[1])
-                     for z in (tool.lower[2], tool.upper[2])])
-
-
 def elbow_target(t: np.ndarray) -> np.ndarray:
     """Elbow displacement (m) along +x at times ``t`` (s), the fixed ramp of the module docstring."""
     t = np.asarray(t, float)
@@ -150,10 +145,8 @@ def build_spec(tool: ToolGeometry, perturbation: np.ndarray | None = None) -> mu
                        rgba=[0.9, 0.6, 0.3, 1])
 
     quat = rotvec_quat(p[3:])
-    R = np.zeros(9)
-    mujoco.mju_quat2Mat(R, quat)
-    R = R.reshape(3, 3)
-    rc = _box_corners(tool) @ R.T
+    R = quat_mat(quat)
+    rc = box_corners(tool) @ R.T
     start = np.array([LASAGNE_X0 - APPROACH - rc[:, 0].max(), -(R @ tool.action_centre)[1],
                       REST_GAP - rc[:, 2].min()]) + p[:3]
     elbow = spec.worldbody.add_body(name=_ELBOW, pos=list(start - np.array([0.3, 0.0, 0.0])))

@@ -32,7 +32,7 @@ import numpy as np
 
 from .._geometry import attach_tool
 from .._types import Measurement, ToolGeometry
-from ._common import new_spec
+from ._common import new_spec, quat_mat
 
 __all__ = ["NAME", "N_TOOL_GEOMS", "TIMESTEP", "N_STEPS", "RECORD_EVERY", "THRESHOLDS", "build_spec",
            "controls", "measure", "lift_speed"]
@@ -105,9 +105,7 @@ def _geom_corners(tool: ToolGeometry, R: np.ndarray, part: int | None) -> np.nda
     """Corners of the active geoms' boxes (capsules as their bounding boxes), rotated by ``R``."""
     pts = []
     for i in np.nonzero(tool.active & ((tool.part == part) if part is not None else True))[0]:
-        Rg = np.zeros(9)
-        mujoco.mju_quat2Mat(Rg, tool.quat[i])
-        Rg = Rg.reshape(3, 3)
+        Rg = quat_mat(tool.quat[i])
         s = tool.size[i]
         half = s if tool.geom_type[i] == mujoco.mjtGeom.mjGEOM_BOX else np.array([s[0], s[0], s[1] + s[0]])
         for sx in (-1, 1):

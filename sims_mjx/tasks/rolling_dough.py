@@ -48,7 +48,7 @@ import numpy as np
 
 from .._geometry import attach_tool
 from .._types import Measurement, ToolGeometry
-from ._common import checked_perturbation, new_spec, rotvec_quat
+from ._common import box_corners, checked_perturbation, new_spec, quat_mat, rotvec_quat
 
 __all__ = [
     "NAME",
@@ -132,20 +132,12 @@ def _element_centre(i: int, j: int) -> tuple[float, float]:
     return DOUGH_X0 + (i + 0.5) * sx, (j - 0.5 * (GRID - 1)) * sy
 
 
-def _quat_mat(q: np.ndarray) -> np.ndarray:
-    m = np.zeros(9)
-    mujoco.mju_quat2Mat(m, np.asarray(q, float))
-    return m.reshape(3, 3)
-
-
 def _placed_pose(tool: ToolGeometry, perturbation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Tool body position ``(3,)`` and quaternion ``(4,)`` at the start (see module docstring)."""
     p = np.asarray(perturbation, float).reshape(6)
     quat = rotvec_quat(p[3:])
-    R = _quat_mat(quat)
-    corners = np.array([[x, y, z] for x in (tool.lower[0], tool.upper[0]) for y in (tool.lower[1], tool.upper[1])
-                        for z in (tool.lower[2], tool.upper[2])])
-    rc = corners @ R.T
+    R = quat_mat(quat)
+    rc = box_corners(tool) @ R.T
     pos = np.array([
         DOUGH_X0 - APPROACH - rc[:, 0].max(),
         -(R @ np.asarray(tool.action_centre, float))[1],

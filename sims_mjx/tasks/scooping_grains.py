@@ -46,9 +46,9 @@ from functools import lru_cache
 import mujoco
 import numpy as np
 
-from .._geometry import attach_tool
+from .._geometry import attach_tool, geom_aabb
 from .._types import Measurement, ToolGeometry
-from ._common import checked_perturbation, new_spec, rotvec_quat
+from ._common import checked_perturbation, new_spec, quat_mat, rotvec_quat
 
 __all__ = [
     "NAME",
@@ -205,17 +205,9 @@ def _action_bottom(tool: ToolGeometry) -> tuple[np.ndarray, float, float]:
         sel = np.asarray(tool.active, bool)
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     for k in np.flatnonzero(sel):
-        R = np.zeros(9)
-        mujoco.mju_quat2Mat(R, np.asarray(tool.quat[k], float))
-        R = R.reshape(3, 3)
-        s = np.asarray(tool.size[k], float)
-        if int(tool.geom_type[k]) == int(mujoco.mjtGeom.mjGEOM_BOX):
-            ext = np.abs(R) @ s
-        elif int(tool.geom_type[k]) == int(mujoco.mjtGeom.mjGEOM_CAPSULE):
-            ext = np.abs(R[:, 2]) * s[1] + s[0]
-        else:
-            ext = np.full(3, s[0])
-        lo, hi = np.minimum(lo, tool.pos[k] - ext), np.maximum(hi, tool.pos[k] + ext)
+        l_, h_ = geom_aabb(int(tool.geom_type[k]), np.asarray(tool.size[k], float), np.asarray(tool.pos[k], float),
+                           quat_mat(tool.quat[k]))
+        lo, hi = np.minimum(lo, l_), np.maximum(hi, h_)
     c = np.asarray(tool.action_centre, float)
     reach = float(max(np.abs(lo[:2] - c[:2]).max(), np.abs(hi[:2] - c[:2]).max()))
     rim = float(hi[2]) if tool.action_paraboloid else float(lo[2])
