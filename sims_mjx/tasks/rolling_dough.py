@@ -113,6 +113,17 @@ PUSH_FORCE = 100.0  # N, downwards
 CONTACT_DEPTH = 0.0005  # m, an element pushed this far was touched
 BLOWUP_DISTANCE = 3.0  # m from the start
 BLOWUP_SPEED = 30.0  # m/s
+#: Newton iterations (and line-search iterations). The tool's first landing (the 100 N
+#: push drives a 40 g fork into the table at ~5 m/s within 2 steps) needs 5-6 Newton
+#: iterations; capped at 4, the unconverged solve depended on each engine's solver
+#: details, so MJX and C diverged by ~3 cm within 100 steps and a fork's score jumped
+#: between 0 and 8 under 2 mm pose jitter. 10 converges every step (results identical to
+#: 100 iterations) at no measurable cost in C: Newton stops at ``tolerance`` first.
+SOLVER_ITERATIONS = 10
+LS_ITERATIONS = 6
+#: Bumped when the scene or the measurement changes (labels of another version are not resumed).
+#: 2: ``SOLVER_ITERATIONS`` 4 -> 10.
+SCENE_VERSION = 2
 REFERENCE_COUNT = 100  # the original's element count (sum of squares -> count * variance)
 
 # MuJoCo collision bits: the tool has contype TOOL_BIT, the world/objects conaffinity TOOL_BIT.
@@ -160,8 +171,8 @@ def build_spec(tool: ToolGeometry, perturbation: np.ndarray | None = None) -> mu
     opt = spec.option
     opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
-    opt.iterations = 4
-    opt.ls_iterations = 6
+    opt.iterations = SOLVER_ITERATIONS
+    opt.ls_iterations = LS_ITERATIONS
     opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
 
     table = spec.worldbody.add_geom()
