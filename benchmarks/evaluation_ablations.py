@@ -1,7 +1,8 @@
 """The paper's ablations on a labelled dataset (issue 5), side by side in one run, as JSON.
 
-Configurations: random seeding with 5, 10, 15, 20 seeds (fit and task weights 1, 1); the
-"only fitting" ablation (task weight 0) at 20 seeds; and the gradient-guided variant at
+Configurations: random seeding with 5, 10, 15, 20 seeds (the default vote weights, fit 1
+and task 0.5); the paper's weights (1, 1) at 20 seeds; the "only fitting" ablation (task
+weight 0) at 20 seeds; and the gradient-guided variant at
 fewer seeds, so that it can be compared with random seeding at about equal wall time (both
 Metric 1 and seconds per tool are reported). Each configuration is a resumable
 ``project.evaluate`` run in ``--out/<config>``.
@@ -23,7 +24,8 @@ from project import evaluate  # noqa: E402
 
 CONFIGS = {
     "random_s5": dict(n_seeds=5), "random_s10": dict(n_seeds=10), "random_s15": dict(n_seeds=15),
-    "random_s20": dict(n_seeds=20), "fit_only_s20": dict(n_seeds=20, weights=(1.0, 0.0)),
+    "random_s20": dict(n_seeds=20), "paper_weights_s20": dict(n_seeds=20, weights=(1.0, 1.0)),
+    "fit_only_s20": dict(n_seeds=20, weights=(1.0, 0.0)),
     "gradient_s10": dict(n_seeds=10, mode="gradient"), "gradient_s5": dict(n_seeds=5, mode="gradient"),
 }
 KEYS = ("metric1", "accuracy", "balanced_accuracy", "spearman", "selection_hit", "seconds")

@@ -16,8 +16,8 @@ anchors below were measured), and generated ``tapered``, ``bent``, ``paraboloid`
 [0.4, 1.9]; clean clouds are 1000 points of ``pt.sample_surface``; outliers around
 the centroid of the clean cloud).
 
-Methods: ``ptool`` (``pt.FitConfig()``), ``ptool_partial_cfg``
-(``pt.FitConfig(cost="radial", extent="radius")``) and ``scipy_trf`` (one
+Methods: ``ptool`` (``pt.FitConfig()``), ``ptool_partial_view``
+(``pt.PARTIAL_VIEW``: ``pt.FitConfig(cost="radial", extent="radius", select="points")``) and ``scipy_trf`` (one
 ``scipy.optimize.least_squares(method="trf")`` per cloud on the Solina-Bajcsy cost
 of a plain superellipsoid from a PCA start, see ``_baseline.py``; on the deformed
 sets it is still a plain fit and reported as such).
@@ -77,7 +77,7 @@ SUCCESS = 0.02
 SETS = ("plain", "tapered", "bent", "paraboloid")
 METHODS = {
     "ptool": dict(),
-    "ptool_partial_cfg": dict(cost="radial", extent="radius"),
+    "ptool_partial_view": pt.PARTIAL_VIEW._asdict(),
     "scipy_trf": None,
 }
 ANCHORS = {
@@ -321,7 +321,7 @@ def main(argv=None) -> dict:
         },
         "methods": {
             "ptool": "pt.FitConfig() (all four sub-fits)",
-            "ptool_partial_cfg": 'pt.FitConfig(cost="radial", extent="radius")',
+            "ptool_partial_view": "pt.PARTIAL_VIEW = " + repr(pt.PARTIAL_VIEW),
             "scipy_trf": "scipy least_squares trf, Solina-Bajcsy cost, plain superellipsoid, PCA start (benchmarks/_baseline.py)",
         },
         "results": results,

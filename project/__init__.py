@@ -9,11 +9,15 @@ from ._candidates import CandidateSet as CandidateSet, build_candidates as build
 from ._gradient import GradientConfig as GradientConfig, RefinedCandidates as RefinedCandidates, refine as refine
 from ._gradient import union_fit as union_fit
 from ._project import (
+    DEFAULT_WEIGHTS as DEFAULT_WEIGHTS,
     MODES as MODES,
+    CandidateScores as CandidateScores,
     Alternative as Alternative,
     ProjectionResult as ProjectionResult,
     project as project,
     project_tasks as project_tasks,
+    score_candidates as score_candidates,
+    vote as vote,
 )
 from ._evaluate import evaluate as evaluate, find_labelled_tools as find_labelled_tools
 from ._dataset import project_dataset as project_dataset, result_to_dict as result_to_dict
@@ -23,8 +27,9 @@ from ._task_functions import TASK_NAMES as TASK_NAMES, TaskFunctionLike as TaskF
 from ._task_functions import resolve_task_function as resolve_task_function
 
 __all__ = [
-    "Alternative", "CandidateSet", "GradientConfig", "MODES", "ProjectionResult", "RefinedCandidates",
-    "SeedConfig", "TASK_NAMES", "TaskFunctionLike", "balanced_accuracy", "build_candidates", "evaluate", "find_labelled_tools", "metric1",
-    "project_dataset", "result_to_dict", "project", "project_tasks", "refine",
-    "resolve_task_function", "seed_regions", "union_fit",
+    "Alternative", "CandidateScores", "CandidateSet", "DEFAULT_WEIGHTS", "GradientConfig", "MODES",
+    "ProjectionResult", "RefinedCandidates", "SeedConfig", "TASK_NAMES", "TaskFunctionLike",
+    "balanced_accuracy", "build_candidates", "evaluate", "find_labelled_tools", "metric1", "project",
+    "project_dataset", "project_tasks", "refine", "resolve_task_function", "result_to_dict",
+    "score_candidates", "seed_regions", "union_fit", "vote",
 ]

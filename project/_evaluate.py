@@ -10,6 +10,7 @@ from typing import Sequence
 import numpy as np
 
 from ._dataset import project_dataset
+from ._defaults import DEFAULT_WEIGHTS
 from ._metrics import constant_baselines, random_baseline, task_metrics
 from ._task_functions import TASK_NAMES
 
@@ -78,7 +79,7 @@ def _pooled(per_task: dict, preds: dict, trues: dict, raws: dict) -> dict:
 
 def evaluate(dataset_dir: str | os.PathLike, labels_dir: str | os.PathLike | None = None,
              tasks: Sequence[str] | None = None, out_dir: str | os.PathLike = "ptool_evaluation", *,
-             n_seeds: int = 20, mode: str = "random", weights: tuple[float, float] = (1.0, 1.0), seed: int = 0,
+             n_seeds: int = 20, mode: str = "random", weights: tuple[float, float] = DEFAULT_WEIGHTS, seed: int = 0,
              progress: bool = True, plots: bool = True, task_functions: dict | None = None,
              **project_kwargs) -> dict:
     """Project every labelled tool for every labelled task and score the predictions.

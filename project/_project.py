@@ -20,11 +20,13 @@ import numpy as np
 import ptool_jax as pt
 
 from ._candidates import CandidateSet, build_candidates
+from ._defaults import DEFAULT_WEIGHTS
 from ._gradient import GradientConfig, refine
 from ._seeding import SeedConfig, seed_regions
 from ._task_functions import TASK_NAMES, TaskFunctionLike, resolve_task_function
 
-__all__ = ["Alternative", "ProjectionResult", "project", "project_tasks", "MODES", "MAX_WORK_POINTS"]
+__all__ = ["Alternative", "CandidateScores", "ProjectionResult", "project", "project_tasks", "score_candidates", "vote",
+           "DEFAULT_WEIGHTS", "MODES", "MAX_WORK_POINTS"]
 
 MODES = ("random", "gradient")
 #: Clouds with more points are randomly subsampled to this many for seeding and scoring
@@ -128,8 +130,24 @@ def _domain(tf: TaskFunctionLike, features: np.ndarray) -> np.ndarray:
     return ok
 
 
-def _vote(fit: np.ndarray, raw: np.ndarray, weights: tuple[float, float]) -> np.ndarray:
-    """Normalised weighted vote: ``w_fit * (1 - fit_n) + w_task * task_n``, both in [0, 1]."""
+def _task_scores(name: str, tf: TaskFunctionLike, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(raw (K,), in_domain (K,) bool)``: the task function's outputs for candidate
+    ``features (K, 31)``, clipped to its output bounds, and which candidates it has
+    evidence for (:func:`_domain`)."""
+    raw = _padded(tf.predict, features)
+    if raw.shape != (len(features),) or not np.all(np.isfinite(raw)):
+        raise RuntimeError(f"task function {name!r} returned shape {raw.shape} / non-finite values for "
+                           f"{len(features)} candidates")
+    if hasattr(tf, "output_bounds"):
+        raw = np.clip(raw, *tf.output_bounds())  # no more than the training data showed
+    return raw, _domain(tf, features)
+
+
+def vote(fit: np.ndarray, raw: np.ndarray, weights: tuple[float, float] = DEFAULT_WEIGHTS) -> np.ndarray:
+    """The normalised weighted vote ``(K,)`` of candidates with fit scores ``fit (K,)`` (m,
+    lower is better) and task outputs ``raw (K,)``: ``w_fit * (1 - fit_n) + w_task * task_n``,
+    both normalised to [0, 1] over the candidates. Projection picks its argmax among the
+    in-domain candidates (:func:`score_candidates` gives both inputs)."""
     f = (fit - fit.min()) / max(np.ptp(fit), 1e-12)
     t = (raw - raw.min()) / max(np.ptp(raw), 1e-12)
     return weights[0] * (1.0 - f) + weights[1] * t
@@ -202,25 +220,19 @@ def _assess(shared: _Shared, task: str | TaskFunctionLike, mass: float, weights:
     name, tf = resolve_task_function(task)
     c = shared.candidates
     t0 = time.perf_counter()
-    raw = _padded(tf.predict, c.features)
-    if raw.shape != (len(c.fit),) or not np.all(np.isfinite(raw)):
-        raise RuntimeError(f"task function {name!r} returned shape {raw.shape} / non-finite values for "
-                           f"{len(c.fit)} candidates")
-    if hasattr(tf, "output_bounds"):
-        raw = np.clip(raw, *tf.output_bounds())  # no more than the training data showed
-    inside = _domain(tf, c.features)
+    raw, inside = _task_scores(name, tf, c.features)
     n_in_domain = int(inside.sum())  # reported as is: 0 means the vote below is over extrapolations
     if not inside.any():
         inside[:] = True  # nothing in the training box: vote over all
-    vote = np.full(len(raw), -np.inf)
-    vote[inside] = _vote(c.fit[inside], raw[inside], weights)
-    order = np.argsort(-vote, kind="stable")
+    votes = np.full(len(raw), -np.inf)
+    votes[inside] = vote(c.fit[inside], raw[inside], weights)
+    order = np.argsort(-votes, kind="stable")
     t1 = time.perf_counter()
     best = int(order[0])
     alts = c.alternatives
     g_sq = jax.tree.map(lambda v: v[c.grasp[best]], c.sqs)
     a_sq = jax.tree.map(lambda v: v[c.action[best], c.orientation[best]], alts)
-    best_raw, best_fit, best_vote = float(raw[best]), float(c.fit[best]), float(vote[best])
+    best_raw, best_fit, best_vote = float(raw[best]), float(c.fit[best]), float(votes[best])
     single = bool(c.grasp[best] == c.action[best])
     two = (c.grasp[order] != c.action[order]) & inside[order]
     k = order[two][: gradient.top_k]  # two-part candidates inside the training box
@@ -249,8 +261,8 @@ def _assess(shared: _Shared, task: str | TaskFunctionLike, mass: float, weights:
     R, t = np.asarray(ptool.rotation), np.asarray(ptool.translation)
     gi, ai = _regions_on_cloud(shared.points, g_sq, a_sq, single, key)
     alternatives = [
-        Alternative(c.vectors[i], float(raw[i]), int(tf.category(raw[i])), float(c.fit[i]), float(vote[i]))
-        for i in order[1: top_k + 1] if np.isfinite(vote[i])
+        Alternative(c.vectors[i], float(raw[i]), int(tf.category(raw[i])), float(c.fit[i]), float(votes[i]))
+        for i in order[1: top_k + 1] if np.isfinite(votes[i])
     ]
     seconds = dict(shared.seconds, task_function=t1 - t0, refine=t2 - t1, total=0.0)
     seconds["total"] = sum(seconds.values())
@@ -264,26 +276,32 @@ def _assess(shared: _Shared, task: str | TaskFunctionLike, mass: float, weights:
     )
 
 
+def _setup(points, tasks, mass, n_seeds, n_radii, seed, fit_config, max_pairs, progress):
+    """Resolved task functions, the shared seeding and fitting, and the tasks' key (one
+    derivation from ``seed`` for :func:`project_tasks` and :func:`score_candidates`)."""
+    resolved = [resolve_task_function(t) for t in tasks]  # fail fast on a bad task name
+    if not resolved:
+        raise ValueError("no task given")
+    k_prep, k_task = jax.random.split(jax.random.key(int(seed)))
+    shared = _prepare(points, mass, SeedConfig(n_seeds=int(n_seeds), n_radii=int(n_radii)), k_prep, fit_config,
+                      max_pairs, progress)
+    return resolved, shared, k_task
+
+
 def project_tasks(cloud, tasks: Sequence[str | TaskFunctionLike], mass: float, *, n_seeds: int = 20,
-                  n_radii: int = 10, weights: tuple[float, float] = (1.0, 1.0), mode: str = "random",
+                  n_radii: int = 10, weights: tuple[float, float] = DEFAULT_WEIGHTS, mode: str = "random",
                   seed: int = 0, top_k: int = 5, max_pairs: int = 2000,
                   fit_config: pt.FitConfig = pt.FitConfig(), gradient: GradientConfig = GradientConfig(),
                   progress: bool = False) -> list[ProjectionResult]:
     """Assess one tool for several tasks, seeding and fitting it once. See :func:`project`."""
     points, m, w = _check_inputs(cloud, mass, mode, weights, n_seeds, n_radii)
-    resolved = [resolve_task_function(t) for t in tasks]  # fail fast on a bad task name
-    if not resolved:
-        raise ValueError("no task given")
-    key = jax.random.key(int(seed))
-    k_prep, k_task = jax.random.split(key)
-    shared = _prepare(points, m, SeedConfig(n_seeds=int(n_seeds), n_radii=int(n_radii)), k_prep, fit_config,
-                      max_pairs, progress)
+    resolved, shared, k_task = _setup(points, tasks, m, n_seeds, n_radii, seed, fit_config, max_pairs, progress)
     return [_assess(shared, tf, m, w, mode, jax.random.fold_in(k_task, i), top_k, gradient)
             for i, (_, tf) in enumerate(resolved)]
 
 
 def project(cloud, task: str | TaskFunctionLike, mass: float, n_seeds: int = 20, n_radii: int = 10,
-            weights: tuple[float, float] = (1.0, 1.0), mode: str = "random", seed: int = 0,
+            weights: tuple[float, float] = DEFAULT_WEIGHTS, mode: str = "random", seed: int = 0,
             **kwargs) -> ProjectionResult:
     """Assess a tool for a task from its point cloud and mass (METHOD.md 8).
 
@@ -295,7 +313,8 @@ def project(cloud, task: str | TaskFunctionLike, mass: float, n_seeds: int = 20,
         task-function object (``predict``, ``category``).
       mass: the tool's mass in kg (> 0).
       n_seeds, n_radii: seeds and sphere radii per seed (20 x 10 = 200 seeded clouds).
-      weights: ``(w_fit, w_task)`` of the vote; ``(1, 0)`` is the "only fitting" ablation.
+      weights: ``(w_fit, w_task)`` of the vote (default :data:`DEFAULT_WEIGHTS`, (1, 0.5);
+        the paper's is (1, 1)); ``(1, 0)`` is the "only fitting" ablation.
       mode: ``"random"`` (the paper) or ``"gradient"`` (refine the best candidates by
         gradient ascent on the vote, :mod:`project._gradient`).
       seed: all randomness derives from it: equal seeds give equal results.
@@ -308,3 +327,30 @@ def project(cloud, task: str | TaskFunctionLike, mass: float, n_seeds: int = 20,
     """
     return project_tasks(cloud, [task], mass, n_seeds=n_seeds, n_radii=n_radii, weights=weights, mode=mode,
                          seed=seed, **kwargs)[0]
+
+
+class CandidateScores(NamedTuple):
+    """Every candidate p-tool of one cloud with its fit score and task outputs (``K`` candidates)."""
+
+    vectors: np.ndarray  # (K, 25) p-tools (canonical frame)
+    features: np.ndarray  # (K, 31) task-function inputs
+    fit: np.ndarray  # (K,) m, union fit score (lower is better)
+    grasp: np.ndarray  # (K,) int, seeded SQ of the grasp part
+    action: np.ndarray  # (K,) int, seeded SQ of the action part (== grasp: single part)
+    raw: dict[str, np.ndarray]  # task -> (K,) task output, clipped to the output bounds
+    in_domain: dict[str, np.ndarray]  # task -> (K,) bool, candidates voted on (all, if none is)
+
+
+def score_candidates(cloud, tasks: Sequence[str | TaskFunctionLike], mass: float, *, n_seeds: int = 20,
+                     n_radii: int = 10, seed: int = 0, max_pairs: int = 2000,
+                     fit_config: pt.FitConfig = pt.FitConfig(), progress: bool = False) -> CandidateScores:
+    """All candidates that :func:`project_tasks` votes on, before the vote (same seed, same
+    candidates): for studies of the vote itself, e.g. its weights
+    (``benchmarks/vote_weights.py``). Arguments as for :func:`project`."""
+    points, m, _ = _check_inputs(cloud, mass, "random", DEFAULT_WEIGHTS, n_seeds, n_radii)
+    resolved, shared, _ = _setup(points, tasks, m, n_seeds, n_radii, seed, fit_config, max_pairs, progress)
+    c = shared.candidates
+    raw, dom = {}, {}
+    for name, tf in resolved:
+        raw[name], dom[name] = _task_scores(name, tf, c.features)
+    return CandidateScores(c.vectors, c.features, c.fit, c.grasp, c.action, raw, dom)

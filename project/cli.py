@@ -13,6 +13,8 @@ import numpy as np
 
 from ptool_jax.cli import _positive_float
 
+from ._defaults import DEFAULT_WEIGHTS
+
 __all__ = ["add_project_parsers", "demo_cloud", "DEMO_TOOL"]
 
 #: The demo's tool: the built-in hammer p-tool of ``sims_mjx.examples``.
@@ -154,8 +156,9 @@ def _common(p: argparse.ArgumentParser, default_task: str | None) -> None:
     p.add_argument("--seeds", type=int, default=20, help="seeds planted on the cloud (default 20; x 10 radii)")
     p.add_argument("--mode", choices=("random", "gradient"), default="random",
                    help="random seeding (the paper; default) or gradient-guided refinement of the best candidates")
-    p.add_argument("--weights", type=_weights, default=(1.0, 1.0), metavar="FIT,TASK",
-                   help="vote weights of fit and task scores (default 1,1; 1,0 = only fitting)")
+    p.add_argument("--weights", type=_weights, default=DEFAULT_WEIGHTS, metavar="FIT,TASK",
+                   help="vote weights of fit and task scores (default 1,0.5, chosen on ToolWeb; the paper's 1,1; "
+                        "1,0 = only fitting)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--json", metavar="OUT", help="write the results (with region point indices) to JSON")
     p.add_argument("--png", metavar="OUT", help="draw cloud, regions, SQs and the posed tool (one PNG per task)")
@@ -193,7 +196,8 @@ def add_project_parsers(sub, fmt) -> None:
     e.add_argument("--tasks", type=_tasks, default=None, metavar="T", help="tasks (default all with labels)")
     e.add_argument("--seeds", type=int, default=20, help="seeds per tool (default 20)")
     e.add_argument("--mode", choices=("random", "gradient"), default="random")
-    e.add_argument("--weights", type=_weights, default=(1.0, 1.0), metavar="FIT,TASK")
+    e.add_argument("--weights", type=_weights, default=DEFAULT_WEIGHTS, metavar="FIT,TASK",
+                   help="vote weights (default 1,0.5)")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--out", default="ptool_evaluation", metavar="DIR", help="output folder")
     e.set_defaults(func=_cmd_evaluate)

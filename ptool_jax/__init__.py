@@ -11,6 +11,7 @@ _jax.config.update("jax_enable_x64", True)
 
 from ._deform import bend as bend, taper as taper, unbend as unbend, untaper as untaper  # noqa: E402
 from ._fit import (  # noqa: E402
+    PARTIAL_VIEW as PARTIAL_VIEW,
     SUBFITS as SUBFITS,
     FitConfig as FitConfig,
     FitResult as FitResult,

@@ -43,6 +43,7 @@ from ._superquadric import SUPERELLIPSOID, SUPERPARABOLOID, Superquadric, inside
 
 __all__ = [
     "SUBFITS",
+    "PARTIAL_VIEW",
     "FitConfig",
     "FitResult",
     "fit_points",
@@ -83,9 +84,12 @@ class FitConfig(NamedTuple):
       (radial Euclidean distance) for the superellipsoid sub-fits.
     extent: how scales are capped by the data (see :func:`_limit_extent`): ``"span"``
       (default, the paper's bounding-box bound) or ``"radius"`` (for partial views).
-      On ToolWeb segments the defaults gave the lowest fit scores; on partial views
-      of whole shapes ``cost="radial", extent="radius"`` succeeds about twice as often
-      (benchmarks/fit_accuracy.py).
+      On ToolWeb segments the defaults gave the lowest fit scores; for partial views
+      of whole shapes use :data:`PARTIAL_VIEW`.
+    select: how the sub-fit is chosen: ``"symmetric"`` (default, the paper's)
+      ``D(P,S) + D(S,P)``, or ``"points"``: ``D(P,S)`` alone, which does not penalise
+      surface where the cloud has no points (a partial view's hidden side). The
+      reported ``fit_score`` is ``D(P,S) + D(S,P)`` either way.
     subfits: which of :data:`SUBFITS` to run and choose from (the others are skipped
       and reported with score inf); the plain fit always runs, as the others start from it.
     dtype: solver precision of the host wrappers. float32 measured as accurate as
@@ -105,6 +109,28 @@ class FitConfig(NamedTuple):
     extent: str = "span"
     subfits: tuple[str, ...] = SUBFITS
     dtype: str = "float32"
+    select: str = "symmetric"
+
+    def check(self) -> "FitConfig":
+        """``self``, or a ValueError naming the bad field (a typo must not silently
+        select another variant)."""
+        for field, allowed in (("cost", ("solina", "radial")), ("extent", ("span", "radius")),
+                               ("select", ("symmetric", "points")), ("dtype", ("float32", "float64"))):
+            if getattr(self, field) not in allowed:
+                raise ValueError(f"FitConfig.{field} must be one of {allowed}, got {getattr(self, field)!r}")
+        bad = [s for s in self.subfits if s not in SUBFITS]
+        if bad or "plain" not in self.subfits:
+            raise ValueError(f"FitConfig.subfits must include 'plain' and only names of {SUBFITS}, got {self.subfits}")
+        return self
+
+
+#: Settings for partial views of whole shapes (one side of an object, a single depth
+#: image): scales may reach twice the data's radius, the radial distance as the cost, and
+#: the sub-fit chosen by ``D(P,S)`` alone. On the synthetic partial views of
+#: ``benchmarks/fit_accuracy.py`` (the 60% of points nearest a random surface point)
+#: this raised the success rate from the defaults' 0.10 to 0.82 on plain shapes, 0.04 to
+#: 0.64 on tapered and 0.00 to 0.44 on bent ones.
+PARTIAL_VIEW = FitConfig(cost="radial", extent="radius", select="points")
 
 
 class FitResult(NamedTuple):
@@ -223,11 +249,18 @@ def symmetric_distance(P: jax.Array, mask: jax.Array, S: jax.Array) -> jax.Array
     return _symmetric_from(d2, jnp.sqrt(jnp.min(d2, axis=1)), mask)
 
 
-def _scores(P: jax.Array, mask: jax.Array, inliers: jax.Array, S: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """:func:`symmetric_distance` on all valid points and on the ``inliers`` only (one distance matrix)."""
+def _scores(P: jax.Array, mask: jax.Array, inliers: jax.Array, S: jax.Array,
+            select: str = "symmetric") -> tuple[jax.Array, jax.Array]:
+    """:func:`symmetric_distance` on all valid points, and the selection score on the
+    ``inliers`` only (one distance matrix): the same symmetric distance, or with
+    ``select="points"`` only ``D(P,S)``."""
     d2 = _pairwise_sq(P, S)
     p_to_s = jnp.sqrt(jnp.min(d2, axis=1))
-    return _symmetric_from(d2, p_to_s, mask), _symmetric_from(d2, p_to_s, inliers)
+    if select == "points":
+        sel = jnp.sum(jnp.where(inliers > 0, p_to_s, 0.0)) / jnp.maximum(jnp.sum(inliers > 0), 1)
+    else:
+        sel = _symmetric_from(d2, p_to_s, inliers)
+    return _symmetric_from(d2, p_to_s, mask), sel
 
 
 def _rim_side(q: jax.Array, w: jax.Array, k: jax.Array) -> jax.Array:
@@ -539,7 +572,7 @@ def _score(points: jax.Array, mask: jax.Array, inl: jax.Array, sq: Superquadric,
     as large as the cloud's size limit, on all valid points and on the inliers (an ``(N, N)``
     distance matrix)."""
     S = sample_surface(sq, key, config.n_points, SCORE_GRID).points
-    return _scores(points, mask.astype(points.dtype), inl, S)
+    return _scores(points, mask.astype(points.dtype), inl, S, config.select)
 
 
 def fit_points(points: jax.Array, mask: jax.Array, key: jax.Array, config: FitConfig = FitConfig()) -> FitResult:
@@ -555,6 +588,7 @@ def fit_points(points: jax.Array, mask: jax.Array, key: jax.Array, config: FitCo
     Returns:
       :class:`FitResult` in the cloud frame.
     """
+    config.check()
     inl = _inliers(points, mask, config)
     solved = _solve(points, inl, key, config)
     # lax.map, not vmap: a batched (4, N, N) distance tensor is several times slower on CPU
@@ -651,6 +685,7 @@ def fit_superquadrics(
 
     if len(clouds) == 0:
         raise ValueError("fit_superquadrics: no clouds given")
+    config.check()
     clouds = [validate_points(np.asarray(c), min_points=min_points, path=f"cloud {i}") for i, c in enumerate(clouds)]
     if isinstance(key, int):
         key = jax.random.key(key)

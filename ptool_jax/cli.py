@@ -237,7 +237,7 @@ def _print_fits(clouds: Sequence[_Cloud], recs: Sequence[dict]) -> None:
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
-    from ._fit import fit_superquadrics
+    from ._fit import PARTIAL_VIEW, FitConfig, fit_superquadrics
 
     if args.example and args.clouds:
         raise _UsageError("give CLOUD files or --example, not both")
@@ -258,7 +258,8 @@ def _cmd_fit(args: argparse.Namespace) -> int:
             raise _UsageError("nothing to fit: every segment was skipped")
 
     t0 = time.perf_counter()
-    res = fit_superquadrics([c.points for c in clouds], args.seed, progress=len(clouds) > _PROGRESS_FROM)
+    res = fit_superquadrics([c.points for c in clouds], args.seed, PARTIAL_VIEW if args.partial_view else FitConfig(),
+                            progress=len(clouds) > _PROGRESS_FROM)
     elapsed = time.perf_counter() - t0
     recs = _fit_records(clouds, res)
     _print_fits(clouds, recs)
@@ -483,6 +484,9 @@ def _build_parser() -> _Parser:
     f.add_argument("--json", metavar="OUT", help="write the fits to this JSON file (metres, radians)")
     f.add_argument("--png", metavar="OUT", help="draw the first cloud and its fits into this PNG (three views)")
     f.add_argument("--seed", type=int, default=0, help="random seed of the fit (default 0)")
+    f.add_argument("--partial-view", action="store_true",
+                   help="the cloud shows one side of a whole shape (a single depth image): let the fit extend "
+                        "beyond the points (ptool_jax.PARTIAL_VIEW)")
     f.set_defaults(func=_cmd_fit)
 
     e = sub.add_parser(

@@ -134,6 +134,26 @@ def test_fit_ply(tmp_path):
     assert "ellipsoid.ply" in out
 
 
+def test_fit_partial_view_flag_selects_the_preset(tmp_path, monkeypatch):
+    """``--partial-view`` fits with ``PARTIAL_VIEW`` (its accuracy is tested in test_fit)."""
+    import ptool_jax._fit as fit_module
+    from ptool_jax import PARTIAL_VIEW, FitConfig
+
+    seen = []
+    real = fit_module.fit_superquadrics
+
+    def spy(clouds, key, config, **kw):
+        seen.append(config)
+        return real(clouds, key, config, **kw)
+
+    monkeypatch.setattr(fit_module, "fit_superquadrics", spy)
+    path = _write_ply(tmp_path / "e.ply", _ellipsoid())
+    for flag in ([], ["--partial-view"]):
+        rc, _, err = _run(["fit", path, *flag])
+        assert rc == 0, err
+    assert seen == [FitConfig(), PARTIAL_VIEW]
+
+
 def test_units_mm(tmp_path):
     path = _write_ply(tmp_path / "scan_mm.ply", _ellipsoid() * 1e3)  # 120 mm long, written in mm
     js = tmp_path / "mm.json"

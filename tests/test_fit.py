@@ -156,3 +156,34 @@ def test_restricting_subfits():
     fit = pt.fit_superquadric(_clouds([sq])[0], 0, cfg)
     assert int(fit.sq.kind) == pt.SUPERELLIPSOID
     assert not np.isfinite(float(fit.sub_scores[3]))
+
+
+def _partial(cloud, rng, keep=0.6):
+    """The ``keep`` fraction of points nearest a random point of the cloud (the partial
+    view of benchmarks/fit_accuracy.py)."""
+    c = cloud[rng.integers(len(cloud))]
+    return cloud[np.argsort(np.linalg.norm(cloud - c, axis=1))[: int(keep * len(cloud))]]
+
+
+def test_partial_view_preset_recovers_whole_shapes_from_one_side():
+    """The defaults size an SQ to the visible points and choose by D(P,S) + D(S,P), which
+    penalises the hidden side; PARTIAL_VIEW lets the scales reach beyond the data and
+    chooses by D(P,S). On 60% views of plain shapes it recovers most whole shapes."""
+    rng = np.random.default_rng(11)
+    sqs = [random_sq(rng, "plain") for _ in range(16)]
+    clouds = [_partial(c, rng) for c in _clouds(sqs)]
+    err_default = _errors(sqs, pt.fit_superquadrics(clouds, 0))
+    fits = pt.fit_superquadrics(clouds, 0, pt.PARTIAL_VIEW)
+    err = _errors(sqs, fits)
+    assert np.mean(err < 0.02) >= 0.6 and np.mean(err < 0.02) > np.mean(err_default < 0.02) + 0.3, (
+        np.sort(err), np.sort(err_default))
+    # the reported score is still the symmetric one, not the selection's one-sided score
+    np.testing.assert_allclose(np.asarray(fits.sub_scores)[np.arange(16), np.asarray(fits.subfit)],
+                               np.asarray(fits.fit_score))
+
+
+@pytest.mark.parametrize("field,value", [("cost", "Solina"), ("extent", "box"), ("select", "one-sided"),
+                                         ("subfits", ("tapered",)), ("subfits", ("plain", "cone"))])
+def test_bad_fit_config_is_a_clear_error(field, value):
+    with pytest.raises(ValueError, match=field):
+        pt.fit_superquadrics([np.random.default_rng(0).normal(size=(100, 3))], 0, pt.FitConfig(**{field: value}))

@@ -130,6 +130,22 @@ def test_weights_fit_only_picks_the_best_fit(hammer):
     assert all(a.fit_score >= r.fit_score - 1e-12 for a in r.alternatives)
 
 
+def test_score_candidates_are_what_project_votes_on(hammer, result):
+    """``score_candidates`` exposes the same candidates (same seed): the vote's argmax over
+    them is project's answer; and a larger task weight never picks a lower task output."""
+    pts, _ = hammer
+    s = project.score_candidates(pts, [ReachTask()], 0.5, seed=0, **SMALL)
+    raw, ins = s.raw["hammering_nail"], s.in_domain["hammering_nail"]
+    assert len(s.fit) == len(raw) == len(s.vectors) == result.n_candidates and ins.all()
+    best = int(np.argmax(project.vote(s.fit, raw, project.DEFAULT_WEIGHTS)))
+    np.testing.assert_allclose(s.vectors[best], result.vector, atol=1e-9)
+    assert raw[best] == pytest.approx(result.score)
+    chosen = [raw[np.argmax(project.vote(s.fit, raw, (1.0, w)))] for w in (0.0, 0.25, 0.5, 1.0, 2.0, 8.0)]
+    assert np.all(np.diff(chosen) >= 0) and chosen[-1] > chosen[0]
+    fits = [s.fit[np.argmax(project.vote(s.fit, raw, (1.0, w)))] for w in (0.0, 0.25, 0.5, 1.0, 2.0, 8.0)]
+    assert np.all(np.diff(fits) >= 0)  # ... paid for with a worse fit
+
+
 def test_gradient_mode_never_lowers_the_vote(hammer, result):
     pts, _ = hammer
     g = project.project(pts, ReachTask(), 0.5, seed=0, mode="gradient",

@@ -51,7 +51,11 @@ def outputs() -> dict[tuple[str, str], float]:
 
 def test_rolling_pin_and_bottle_flatten_more_than_fork(outputs):
     pin, bottle, fork = (outputs["rolling_dough", n] for n in ("rolling_pin", "bottle", "fork"))
-    assert pin > fork + 2.0 and bottle > fork + 1.0, (pin, bottle, fork)
+    # Scene v2 (a converged solver): the fork's flat head, spun at 15 rad/s under the
+    # 100 N push, flattens most elements it sweeps (6.5) and the bottle only a little more
+    # (6.9). Scene v1 had the fork at 4.0 by an unconverged solve that gave it anything
+    # from 0 to 8 under 2 mm of pose jitter; this test then asked for a margin of 1.
+    assert pin > fork + 2.0 and bottle > fork, (pin, bottle, fork)
     assert pin >= 9.0  # a 40 cm rolling pin flattens the whole 15 cm grid
 
 

@@ -203,6 +203,9 @@ def test_sim_pipeline_with_synthetic_labeller(tmp_path):
     assert r.holdout_rmse < 0.5 * r.baseline_rmse
     tf = train.TaskFunction.load(str(r.path))
     assert tf.metadata["label_source"] == "sim" and tf.metadata["balancing"]["n_labelled"] == r.n_balanced
+    from sims_mjx.tasks import hammering_nail
+
+    assert tf.metadata["scene_version"] == getattr(hammering_nail, "SCENE_VERSION", 1)  # which scene labelled it
     calls = len(n_calls)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -140,6 +140,12 @@ def _round_json(r: EliminationRound) -> dict:
             "importance": np.round(r.importance, 6).tolist(), "nll": r.nll, "dropped": r.dropped.tolist()}
 
 
+def _scene_version(task: str) -> int:
+    from sims_mjx.tasks import get_task
+
+    return int(getattr(get_task(task), "SCENE_VERSION", 1))
+
+
 def train_task(
     task: str,
     labels: str = "gazebo",
@@ -315,6 +321,8 @@ def train_task(
     imp = importances(params, (F_fin - st_fin.x_mean) / st_fin.x_std)[kept]
     meta = {
         "task": task, "label_source": labels, "inputs": list(FEATURE_NAMES), "n_inputs": len(FEATURE_NAMES),
+        # the scene the sim labels came from (a task module bumps SCENE_VERSION when it changes)
+        "scene_version": _scene_version(task) if labels == "sim" else None,
         "kept": kept.tolist(), "kept_names": [FEATURE_NAMES[i] for i in kept],
         "importance": np.round(imp, 6).tolist(), "importance_definition": "range / lengthscale (standardised = raw)",
         "importance_history": history_json,

@@ -1,0 +1,119 @@
+"""The vote's weights, judged on ToolWeb: accuracy and rank correlation per task weight (JSON).
+
+Why: projection picks, among thousands of candidate p-tools, the one with the highest
+``w_fit * (1 - fit_n) + w_task * task_n``. The larger the task weight, the more the
+argmax favours candidates whose task output is high because the GP extrapolates, not
+because the tool is good. This benchmark projects every ToolWeb mesh once (its vertices
+as an unsegmented cloud, the authors' masses, :func:`project.score_candidates` with the
+defaults: 20 seeds, seed 0), keeps every candidate's fit score and features, and then
+replays the vote for each task weight (``w_fit = 1``): per task, the accuracy and balanced
+accuracy of the shipped task function's categories against the ToolWeb targets (human
+labels for hammering, lifting and scooping; for rolling and cutting the categories the
+authors' Gazebo outputs imply with the original thresholds, as in ``sims_calibration.py``)
+and the Spearman correlation of the winning candidate's raw output with the targets.
+
+ToolWeb only: the test scans are never used. The candidates are cached per mesh under
+``--cache`` (fit scores and features: task outputs are recomputed from the features with
+the current task functions, so a retrained model needs no new projection).
+
+    python benchmarks/vote_weights.py --cache /tmp/ptool_votes
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _baseline import emit, log  # noqa: E402
+from projection_calibration import toolweb_meshes  # noqa: E402
+from sims_calibration import reference, targets  # noqa: E402
+
+import ptool_jax as pt  # noqa: E402
+from project import DEFAULT_WEIGHTS, TASK_NAMES, resolve_task_function, score_candidates, vote  # noqa: E402
+from project import _metrics as metrics  # noqa: E402
+from project._project import _task_scores  # noqa: E402
+
+TASK_WEIGHTS = (0.0, 0.1, 0.25, 0.35, 0.5, 0.75, 1.0, 2.0)
+
+
+def candidates(path: Path, mass: float, cache: Path, n_seeds: int) -> dict[str, np.ndarray]:
+    """``{"fit": (K,), "features": (K, 31)}`` of one mesh, from the cache when its key matches."""
+    key = hashlib.sha256(json.dumps({"file": path.name, "mass": mass, "n_seeds": n_seeds, "seed": 0,
+                                     "ptool": pt.__version__}).encode()).hexdigest()[:16]
+    f = cache / f"{path.stem}.npz"
+    if f.is_file():
+        d = np.load(f)
+        if str(d["key"]) == key:
+            return {"fit": d["fit"], "features": d["features"]}
+    s = score_candidates(path, [TASK_NAMES[0]], mass, n_seeds=n_seeds)
+    tmp = cache / f"{path.stem}.tmp.npz"
+    np.savez_compressed(tmp, key=key, fit=s.fit, features=s.features)
+    os.replace(tmp, f)
+    return {"fit": s.fit, "features": s.features}
+
+
+def winner(fit: np.ndarray, raw: np.ndarray, inside: np.ndarray, w_task: float) -> float:
+    """Raw output of the vote's winner among the in-domain candidates (all if none is)."""
+    keep = inside if inside.any() else np.ones_like(inside)
+    return float(raw[keep][np.argmax(vote(fit[keep], raw[keep], (1.0, w_task)))])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--cache", default="/tmp/ptool_votes", help="folder of the per-mesh candidates")
+    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--limit", type=int, default=None, help="only the first N meshes (smoke test)")
+    ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results" / "vote_weights.json"))
+    args = ap.parse_args()
+    cache = Path(args.cache)
+    cache.mkdir(parents=True, exist_ok=True)
+    _, names, tool_ref, data = reference()
+    import scipy.io
+
+    masses = np.ravel(scipy.io.loadmat(str(data / "toolweb/reference/extracted_ptools_22-Nov-2017.mat"))
+                      ["tool_masses"]).astype(float)
+    meshes = toolweb_meshes(names, data)
+    use = [i for i, p in enumerate(meshes) if p is not None][: args.limit]
+    log(f"candidates of {len(use)} ToolWeb meshes, {args.seeds} seeds")
+    t0 = time.perf_counter()
+    cands = {}
+    for n, i in enumerate(use):
+        cands[i] = candidates(meshes[i], float(masses[i]), cache, args.seeds)
+        if n % 10 == 0:
+            log(f"  {n + 1}/{len(use)} {meshes[i].stem}: {len(cands[i]['fit'])} candidates")
+    out = {"n_tools": len(use), "n_seeds": args.seeds, "default_weights": list(DEFAULT_WEIGHTS),
+           "seconds_candidates": time.perf_counter() - t0, "task_weights": list(TASK_WEIGHTS), "tasks": {}}
+    for task in TASK_NAMES:
+        name, tf = resolve_task_function(task)
+        target, source = targets(task, names, tool_ref, data)
+        t = target[use]
+        ok = t > 0
+        scored = {i: _task_scores(name, tf, c["features"]) for i, c in cands.items()}
+        rows = {}
+        for w in TASK_WEIGHTS:
+            s = np.array([winner(cands[i]["fit"], *scored[i], w) for i in use])
+            pred = np.asarray([tf.category(x) for x in s[ok]])
+            rows[str(w)] = {"accuracy": metrics.accuracy(pred, t[ok]),
+                            "balanced_accuracy": metrics.balanced_accuracy(pred, t[ok]),
+                            "spearman": metrics.spearman(s[ok], t[ok]),
+                            "predicted_counts": [int(np.sum(pred == c)) for c in range(1, 5)]}
+        out["tasks"][task] = {"target": source, "n_tools": int(ok.sum()),
+                              "target_counts": [int(np.sum(t[ok] == c)) for c in range(1, 5)],
+                              "thresholds": [float(x) for x in tf.thresholds], "by_task_weight": rows}
+    out["mean_over_tasks"] = {
+        str(w): {m: float(np.nanmean([np.nan if v is None else v for v in
+                                      (out["tasks"][k]["by_task_weight"][str(w)][m] for k in TASK_NAMES)]))
+                 for m in ("accuracy", "balanced_accuracy", "spearman")} for w in TASK_WEIGHTS}
+    emit(out, args.out)
+
+
+if __name__ == "__main__":
+    main()
