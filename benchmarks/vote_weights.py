@@ -44,16 +44,18 @@ from project._project import _task_scores  # noqa: E402
 TASK_WEIGHTS = (0.0, 0.1, 0.25, 0.35, 0.5, 0.75, 1.0, 2.0)
 
 
-def candidates(path: Path, mass: float, cache: Path, n_seeds: int) -> dict[str, np.ndarray]:
+def candidates(path: Path, mass: float, cache: Path, n_seeds: int,
+               fit_config: pt.FitConfig = pt.FitConfig()) -> dict[str, np.ndarray]:
     """``{"fit": (K,), "features": (K, 31)}`` of one mesh, from the cache when its key matches."""
-    key = hashlib.sha256(json.dumps({"file": path.name, "mass": mass, "n_seeds": n_seeds, "seed": 0,
-                                     "ptool": pt.__version__}).encode()).hexdigest()[:16]
+    settings = {"file": path.name, "mass": mass, "n_seeds": n_seeds, "seed": 0, "ptool": pt.__version__,
+                "fit_config": repr(fit_config)}
+    key = hashlib.sha256(json.dumps(settings).encode()).hexdigest()[:16]
     f = cache / f"{path.stem}.npz"
     if f.is_file():
         d = np.load(f)
         if str(d["key"]) == key:
             return {"fit": d["fit"], "features": d["features"]}
-    s = score_candidates(path, [TASK_NAMES[0]], mass, n_seeds=n_seeds)
+    s = score_candidates(path, [TASK_NAMES[0]], mass, n_seeds=n_seeds, fit_config=fit_config)
     tmp = cache / f"{path.stem}.tmp.npz"
     np.savez_compressed(tmp, key=key, fit=s.fit, features=s.features)
     os.replace(tmp, f)
@@ -71,6 +73,7 @@ def main() -> None:
     ap.add_argument("--cache", default="/tmp/ptool_votes", help="folder of the per-mesh candidates")
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--limit", type=int, default=None, help="only the first N meshes (smoke test)")
+    ap.add_argument("--partial-view", action="store_true", help="fit the seeded clouds with pt.PARTIAL_VIEW")
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results" / "vote_weights.json"))
     args = ap.parse_args()
     cache = Path(args.cache)
@@ -86,10 +89,12 @@ def main() -> None:
     t0 = time.perf_counter()
     cands = {}
     for n, i in enumerate(use):
-        cands[i] = candidates(meshes[i], float(masses[i]), cache, args.seeds)
+        cands[i] = candidates(meshes[i], float(masses[i]), cache, args.seeds,
+                              pt.PARTIAL_VIEW if args.partial_view else pt.FitConfig())
         if n % 10 == 0:
             log(f"  {n + 1}/{len(use)} {meshes[i].stem}: {len(cands[i]['fit'])} candidates")
     out = {"n_tools": len(use), "n_seeds": args.seeds, "default_weights": list(DEFAULT_WEIGHTS),
+           "fit_config": "PARTIAL_VIEW" if args.partial_view else "FitConfig()",
            "seconds_candidates": time.perf_counter() - t0, "task_weights": list(TASK_WEIGHTS), "tasks": {}}
     for task in TASK_NAMES:
         name, tf = resolve_task_function(task)

@@ -91,12 +91,22 @@ def _png_path(base: str, task: str, many: bool) -> str:
     return f"{root}_{task}{ext or '.png'}"
 
 
+def _fit_config(args):
+    import ptool_jax as pt
+
+    return pt.PARTIAL_VIEW if args.partial_view else pt.FitConfig()
+
+
+_PARTIAL_HELP = ("fit the seeded clouds with ptool_jax.PARTIAL_VIEW (for single-view scans; "
+                 "not the default, and not measured to help projection yet)")
+
+
 def _run_tasks(points, tasks, mass, args, label: str):
     from . import project_tasks
 
     t0 = time.perf_counter()
     res = project_tasks(points, tasks, mass, n_seeds=args.seeds, mode=args.mode, seed=args.seed,
-                        weights=args.weights, progress=sys.stderr.isatty())
+                        weights=args.weights, fit_config=_fit_config(args), progress=sys.stderr.isatty())
     for r in res:
         _print_result(r, len(points))
     print(f"{label}: {len(tasks)} task(s) in {time.perf_counter() - t0:.1f} s "
@@ -139,8 +149,9 @@ def _cmd_demo(args) -> int:
 def _cmd_evaluate(args) -> int:
     from . import evaluate
 
+    kw = {"fit_config": _fit_config(args)} if args.partial_view else {}  # the default keeps old caches valid
     s = evaluate(args.dataset, args.labels, args.tasks, args.out, n_seeds=args.seeds, mode=args.mode,
-                 weights=args.weights, seed=args.seed, progress=sys.stderr.isatty())
+                 weights=args.weights, seed=args.seed, progress=sys.stderr.isatty(), **kw)
     print((Path(args.out) / "report.md").read_text())
     print(f"wrote {args.out}/summary.json, report.md, confusion.png, results/")
     return 0
@@ -160,6 +171,7 @@ def _common(p: argparse.ArgumentParser, default_task: str | None) -> None:
                    help="vote weights of fit and task scores (default 1,0.5, chosen on ToolWeb; the paper's 1,1; "
                         "1,0 = only fitting)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--partial-view", action="store_true", help=_PARTIAL_HELP)
     p.add_argument("--json", metavar="OUT", help="write the results (with region point indices) to JSON")
     p.add_argument("--png", metavar="OUT", help="draw cloud, regions, SQs and the posed tool (one PNG per task)")
 
@@ -199,5 +211,6 @@ def add_project_parsers(sub, fmt) -> None:
     e.add_argument("--weights", type=_weights, default=DEFAULT_WEIGHTS, metavar="FIT,TASK",
                    help="vote weights (default 1,0.5)")
     e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--partial-view", action="store_true", help=_PARTIAL_HELP)
     e.add_argument("--out", default="ptool_evaluation", metavar="DIR", help="output folder")
     e.set_defaults(func=_cmd_evaluate)
