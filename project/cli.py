@@ -97,8 +97,8 @@ def _fit_config(args):
     return pt.PARTIAL_VIEW if args.partial_view else pt.FitConfig()
 
 
-_PARTIAL_HELP = ("fit the seeded clouds with ptool_jax.PARTIAL_VIEW (for single-view scans; "
-                 "not the default, and not measured to help projection yet)")
+_PARTIAL_HELP = ("fit the seeded clouds with ptool_jax.PARTIAL_VIEW (an experiment for single-view scans; "
+                 "on ToolWeb's full meshes it made projection less accurate)")
 
 
 def _run_tasks(points, tasks, mass, args, label: str):
