@@ -39,7 +39,7 @@ from sims_calibration import reference, targets  # noqa: E402
 import ptool_jax as pt  # noqa: E402
 from project import DEFAULT_WEIGHTS, TASK_NAMES, resolve_task_function, score_candidates, vote  # noqa: E402
 from project import _metrics as metrics  # noqa: E402
-from project._project import _task_scores  # noqa: E402
+from project._project import _task_scores, _voted_on  # noqa: E402
 
 TASK_WEIGHTS = (0.0, 0.1, 0.25, 0.35, 0.5, 0.75, 1.0, 2.0)
 
@@ -64,7 +64,7 @@ def candidates(path: Path, mass: float, cache: Path, n_seeds: int,
 
 def winner(fit: np.ndarray, raw: np.ndarray, inside: np.ndarray, w_task: float) -> float:
     """Raw output of the vote's winner among the in-domain candidates (all if none is)."""
-    keep = inside if inside.any() else np.ones_like(inside)
+    keep = _voted_on(inside)
     return float(raw[keep][np.argmax(vote(fit[keep], raw[keep], (1.0, w_task)))])
 
 

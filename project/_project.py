@@ -143,6 +143,12 @@ def _task_scores(name: str, tf: TaskFunctionLike, features: np.ndarray) -> tuple
     return raw, _domain(tf, features)
 
 
+def _voted_on(in_domain: np.ndarray) -> np.ndarray:
+    """``(K,)`` bool: the candidates the vote is over, the in-domain ones, or all of them
+    when none is (the vote then ranks extrapolations; ``n_in_domain`` reports 0)."""
+    return in_domain if in_domain.any() else np.ones_like(in_domain)
+
+
 def vote(fit: np.ndarray, raw: np.ndarray, weights: tuple[float, float] = DEFAULT_WEIGHTS) -> np.ndarray:
     """The normalised weighted vote ``(K,)`` of candidates with fit scores ``fit (K,)`` (m,
     lower is better) and task outputs ``raw (K,)``: ``w_fit * (1 - fit_n) + w_task * task_n``,
@@ -222,8 +228,7 @@ def _assess(shared: _Shared, task: str | TaskFunctionLike, mass: float, weights:
     t0 = time.perf_counter()
     raw, inside = _task_scores(name, tf, c.features)
     n_in_domain = int(inside.sum())  # reported as is: 0 means the vote below is over extrapolations
-    if not inside.any():
-        inside[:] = True  # nothing in the training box: vote over all
+    inside = _voted_on(inside)
     votes = np.full(len(raw), -np.inf)
     votes[inside] = vote(c.fit[inside], raw[inside], weights)
     order = np.argsort(-votes, kind="stable")
@@ -352,5 +357,6 @@ def score_candidates(cloud, tasks: Sequence[str | TaskFunctionLike], mass: float
     c = shared.candidates
     raw, dom = {}, {}
     for name, tf in resolved:
-        raw[name], dom[name] = _task_scores(name, tf, c.features)
+        raw[name], inside = _task_scores(name, tf, c.features)
+        dom[name] = _voted_on(inside)
     return CandidateScores(c.vectors, c.features, c.fit, c.grasp, c.action, raw, dom)

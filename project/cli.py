@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ptool_jax.cli import _positive_float
+from ptool_jax.cli import _fit_config, _positive_float
 
 from ._defaults import DEFAULT_WEIGHTS
 
@@ -89,12 +89,6 @@ def _png_path(base: str, task: str, many: bool) -> str:
         return base
     root, ext = os.path.splitext(base)
     return f"{root}_{task}{ext or '.png'}"
-
-
-def _fit_config(args):
-    import ptool_jax as pt
-
-    return pt.PARTIAL_VIEW if args.partial_view else pt.FitConfig()
 
 
 _PARTIAL_HELP = ("fit the seeded clouds with ptool_jax.PARTIAL_VIEW (an experiment for single-view scans; "

@@ -116,6 +116,13 @@ def _positive_float(text: str) -> float:
     return v
 
 
+def _fit_config(args: argparse.Namespace):
+    """The fitter settings a command's ``--partial-view`` flag asks for."""
+    from ._fit import PARTIAL_VIEW, FitConfig
+
+    return PARTIAL_VIEW if args.partial_view else FitConfig()
+
+
 def _check_output(path: str | None, what: str) -> None:
     """Fail before the (slow) work if an output file cannot be written."""
     if path is None:
@@ -237,7 +244,7 @@ def _print_fits(clouds: Sequence[_Cloud], recs: Sequence[dict]) -> None:
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
-    from ._fit import PARTIAL_VIEW, FitConfig, fit_superquadrics
+    from ._fit import fit_superquadrics
 
     if args.example and args.clouds:
         raise _UsageError("give CLOUD files or --example, not both")
@@ -258,7 +265,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
             raise _UsageError("nothing to fit: every segment was skipped")
 
     t0 = time.perf_counter()
-    res = fit_superquadrics([c.points for c in clouds], args.seed, PARTIAL_VIEW if args.partial_view else FitConfig(),
+    res = fit_superquadrics([c.points for c in clouds], args.seed, _fit_config(args),
                             progress=len(clouds) > _PROGRESS_FROM)
     elapsed = time.perf_counter() - t0
     recs = _fit_records(clouds, res)

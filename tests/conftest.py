@@ -1,6 +1,9 @@
-"""Shared fixtures: random SQs of every kind, and the shared data directory."""
+"""Shared fixtures: random SQs of every kind, the shared data directory, an in-process CLI runner."""
 
 from __future__ import annotations
+
+import contextlib
+import io
 
 import pytest
 
@@ -16,3 +19,13 @@ def data_dir():
     if d is None:
         pytest.skip("shared data directory not found (../shared/data or PTOOL_DATA)")
     return d
+
+
+def run_cli(argv) -> tuple[int, str, str]:
+    """``ptool`` ``main(argv)`` in-process, stdout / stderr captured (usable in module-scoped fixtures)."""
+    from ptool_jax.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = main([str(a) for a in argv])
+    return rc, out.getvalue(), err.getvalue()

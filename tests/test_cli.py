@@ -7,8 +7,6 @@ under a second. The built-in example runs once for the whole module.
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import math
 from pathlib import Path
@@ -18,6 +16,8 @@ import pytest
 
 from ptool_jax import SUBFITS, find_data_dir
 from ptool_jax.cli import EXAMPLE_PARTS, example_tool_cloud, main
+
+from conftest import run_cli as _run
 
 FIT_KEYS = {"file", "segment", "kind", "sq_kind", "scale", "shape", "euler_zyz", "centre", "taper", "bend",
             "fit_score", "n_points"}
@@ -29,14 +29,6 @@ HAMMER = DATA / "toolweb" / "meshes" / "hammer_1_3dwh.ply" if DATA is not None e
 # the label files (0.0502 kg in lifting_pancake.csv, the reference's, 0.0538 kg in
 # hammering_nail.csv), which checks that the lookup prefers the right file
 SPOON = DATA / "toolweb" / "meshes" / "spoon_12_3dwh.ply" if DATA is not None else None
-
-
-def _run(argv) -> tuple[int, str, str]:
-    """``main(argv)`` with stdout / stderr captured (usable in module-scoped fixtures)."""
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        rc = main([str(a) for a in argv])
-    return rc, out.getvalue(), err.getvalue()
 
 
 def _write_ply(path: Path, points: np.ndarray) -> Path:

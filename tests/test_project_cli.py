@@ -2,22 +2,13 @@
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 
 import numpy as np
 
-from ptool_jax.cli import main
+from conftest import run_cli as _run
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-
-
-def _run(argv) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        rc = main([str(a) for a in argv])
-    return rc, out.getvalue(), err.getvalue()
 
 
 def test_demo_assesses_the_built_in_hammer(tmp_path):
