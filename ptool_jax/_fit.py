@@ -38,8 +38,9 @@ import numpy as np
 from ._deform import unbend, untaper
 from ._lm import lm_minimise
 from ._rotation import matrix_to_euler_zyz, rot_z, rotvec_to_matrix
-from ._sampling import sample_surface
-from ._superquadric import SUPERELLIPSOID, SUPERPARABOLOID, Superquadric, inside_outside_canonical
+from ._sampling import _sample_points
+from ._superquadric import (SUPERELLIPSOID, SUPERPARABOLOID, Superquadric, inside_outside_canonical,
+                            paraboloid_value_and_grad)
 
 __all__ = [
     "SUBFITS",
@@ -77,6 +78,10 @@ class FitConfig(NamedTuple):
     n_coarse_points, n_coarse_stages: the coarse stage that picks the axis assignment
       (least squares, then robust), compared by ``D(P,S) + D(S,P)``.
     n_stages, n_inner: LM stages (of ``n_inner`` iterations) of the fine stage (robust).
+      6 iterations per stage (8 until 2026-12) were as accurate on ToolWeb's segments
+      (``benchmarks/fit_toolweb.py``: median relative score 0.0605 against 0.0602, 86% below
+      0.1 either way) and on ``benchmarks/fit_accuracy.py`` for 3/4 of the LM work; 5 was as
+      good on the synthetic clouds but not on ToolWeb (83% below 0.1).
     n_refine_stages: LM stages of the tapered and bent sub-fits, started from the plain
       fit (the three tapered starts are compared by a trimmed mean of squared residuals).
     robust: Cauchy reweighting against outliers.
@@ -102,7 +107,7 @@ class FitConfig(NamedTuple):
     n_coarse_points: int = 100
     n_coarse_stages: int = 2
     n_stages: int = 3
-    n_inner: int = 8
+    n_inner: int = 6
     n_refine_stages: int = 3
     robust: bool = True
     cost: str = "solina"
@@ -128,8 +133,8 @@ class FitConfig(NamedTuple):
 #: image): scales may reach twice the data's radius, the radial distance as the cost, and
 #: the sub-fit chosen by ``D(P,S)`` alone. On the synthetic partial views of
 #: ``benchmarks/fit_accuracy.py`` (the 60% of points nearest a random surface point)
-#: this raised the success rate from the defaults' 0.10 to 0.82 on plain shapes, 0.04 to
-#: 0.64 on tapered and 0.00 to 0.44 on bent ones.
+#: this raised the success rate from the defaults' 0.08 to 0.80 on plain shapes, 0.04 to
+#: 0.68 on tapered and 0.00 to 0.40 on bent ones.
 PARTIAL_VIEW = FitConfig(cost="radial", extent="radius", select="points")
 
 
@@ -202,7 +207,7 @@ def _paraboloid_residuals(x: jax.Array, R0: jax.Array, q: jax.Array) -> jax.Arra
     p = _local_points(x, R0, q)
 
     def one(pt):
-        F, g = jax.value_and_grad(lambda v: inside_outside_canonical(v, a, e, SUPERPARABOLOID))(pt)
+        F, g = paraboloid_value_and_grad(pt, a, e)
         sampson = F / jnp.sqrt(jnp.sum(g * g) + 1e-12)
         above_rim = jnp.maximum(pt[2] - a[2], 0.0)
         return sampson + above_rim
@@ -226,6 +231,10 @@ def _truncate_rim(x: jax.Array, R0: jax.Array, q: jax.Array, w: jax.Array) -> ja
 # ----------------------------------------------------------------------------- scoring
 
 
+#: Squared distance added to masked rows so a min ignores them (float32-safe, >> any real one).
+_FAR = 1e30
+
+
 def _pairwise_sq(P: jax.Array, S: jax.Array) -> jax.Array:
     """``(N, K)`` squared distances between the rows of ``P`` and ``S`` (one matrix product)."""
     return jnp.maximum(jnp.sum(P * P, 1)[:, None] + jnp.sum(S * S, 1)[None, :] - 2.0 * P @ S.T, 0.0)
@@ -234,7 +243,8 @@ def _pairwise_sq(P: jax.Array, S: jax.Array) -> jax.Array:
 def _symmetric_from(d2: jax.Array, p_to_s: jax.Array, w: jax.Array) -> jax.Array:
     """``D(P,S) + D(S,P)`` over the points with ``w > 0``, from the squared distance matrix
     ``d2`` ``(N, K)`` and each point's distance to its nearest sample ``p_to_s`` ``(N,)``."""
-    s_to_p = jnp.sqrt(jnp.min(jnp.where(w[:, None] > 0, d2, jnp.inf), axis=0))
+    # an additive mask (not a broadcast where, which XLA CPU materialises: 3x slower, measured)
+    s_to_p = jnp.sqrt(jnp.min(d2 + jnp.where(w > 0, 0.0, _FAR)[:, None], axis=0))
     return jnp.sum(jnp.where(w > 0, p_to_s, 0.0)) / jnp.maximum(jnp.sum(w > 0), 1) + jnp.mean(s_to_p)
 
 
@@ -306,7 +316,7 @@ def _sparse_point_filter(points: jax.Array, mask: jax.Array, factor: float = 3.0
     of a reasonably sampled cloud (a cheap statistical outlier filter, once per cloud)."""
     d2 = _pairwise_sq(points, points)
     n = points.shape[0]
-    d2 = jnp.where((mask[None, :] > 0) & ~jnp.eye(n, dtype=bool), d2, jnp.inf)
+    d2 = d2 + jnp.where(mask > 0, 0.0, _FAR)[None, :] + _FAR * jnp.eye(n, dtype=d2.dtype)
     nn = jnp.sqrt(jnp.min(d2, axis=1))
     valid = mask > 0
     med = _masked_quantile(nn, valid, 0.5)
@@ -485,7 +495,7 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
         kind = SUPERPARABOLOID if resid is _paraboloid_residuals else SUPERELLIPSOID
         qq, ww = q_lm[:n_pts], w_lm[:n_pts]
         st = lm_minimise(
-            lambda x: resid(x, R0, qq), x0, lo, hi, jnp.asarray(free, dtype), ww,
+            lambda x: resid(x, R0, qq), x0, lo, hi, free, ww,
             n_stages=n_stages, n_inner=config.n_inner, robust=config.robust, robust_from=robust_from,
             project=lambda x: _limit_extent(x, R0, qq, ww, kind, config.extent),
         )
@@ -497,7 +507,8 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
         eye, zero, one = jnp.eye(3, dtype=dtype), jnp.zeros(3, dtype), jnp.asarray(1.0, dtype)
 
         def one_start(x, R, k):
-            S = sample_surface(_to_sq(x, R, kind, eye, zero, one), k, m, COARSE_SCORE_GRID).points
+            S = _sample_points(_to_sq(x, R, kind, eye, zero, one), k, m, COARSE_SCORE_GRID,
+                               "paraboloid" if kind == SUPERPARABOLOID else "plain")
             return symmetric_distance(q_lm, w_lm, S)
 
         return jax.lax.map(lambda a: one_start(*a), (xs, Rs, jax.random.split(key, xs.shape[0])))
@@ -566,13 +577,19 @@ def _select(mask: jax.Array, sqs: Superquadric, scores: jax.Array, inlier_scores
     return FitResult(sq, scores[best], sqs, scores, best, jnp.sum(mask > 0).astype(jnp.int32))
 
 
-def _score(points: jax.Array, mask: jax.Array, inl: jax.Array, sq: Superquadric, key: jax.Array,
+def _score(points: jax.Array, mask: jax.Array, inl: jax.Array, solved: _Solved,
            config: FitConfig) -> tuple[jax.Array, jax.Array]:
-    """Phase 3 of :func:`fit_points`: the paper's ``D(P,S) + D(S,P)`` of one sub-fit, with ``S``
-    as large as the cloud's size limit, on all valid points and on the inliers (an ``(N, N)``
-    distance matrix)."""
-    S = sample_surface(sq, key, config.n_points, SCORE_GRID).points
-    return _scores(points, mask.astype(points.dtype), inl, S, config.select)
+    """Phase 3 of :func:`fit_points`: the paper's ``D(P,S) + D(S,P)`` of each sub-fit, with
+    ``S`` as large as the cloud's size limit, on all valid points and on the inliers: ``(4,)``
+    each. One sub-fit after the other (an ``(N, N)`` distance matrix each; batched, such
+    tensors are several times slower on CPU), each sampled as what it is (no deformation
+    a sub-fit does not have)."""
+    variants = SUBFITS[:3] + ("paraboloid" if "paraboloid" in config.subfits else "plain",)
+    out = [_scores(points, mask.astype(points.dtype), inl,
+                   _sample_points(jax.tree.map(lambda v, j=j: v[j], solved.sqs), solved.keys[j], config.n_points,
+                                  SCORE_GRID, variants[j]), config.select)
+           for j in range(4)]
+    return jnp.stack([o[0] for o in out]), jnp.stack([o[1] for o in out])
 
 
 def fit_points(points: jax.Array, mask: jax.Array, key: jax.Array, config: FitConfig = FitConfig()) -> FitResult:
@@ -591,9 +608,7 @@ def fit_points(points: jax.Array, mask: jax.Array, key: jax.Array, config: FitCo
     config.check()
     inl = _inliers(points, mask, config)
     solved = _solve(points, inl, key, config)
-    # lax.map, not vmap: a batched (4, N, N) distance tensor is several times slower on CPU
-    scores, inlier_scores = jax.lax.map(lambda a: _score(points, mask, inl, a[0], a[1], config),
-                                        (solved.sqs, solved.keys))
+    scores, inlier_scores = _score(points, mask, inl, solved, config)
     return _select(mask, solved.sqs, scores, inlier_scores, config)
 
 
@@ -634,15 +649,10 @@ def _fit_batch(points: jax.Array, mask: jax.Array, keys: jax.Array, config: FitC
     ``(N, N)`` distance matrix (outlier filter, scores) go one cloud at a time
     (``lax.map``): batched, those tensors are several times slower on CPU.
     """
-    B = points.shape[0]
     inl = jax.lax.map(lambda a: _inliers(a[0], a[1], config), (points, mask))
     solved = jax.vmap(lambda p, w, k: _solve(p, w, k, config))(points, inl, keys)
-    flat = jax.tree.map(lambda v: v.reshape((B * 4,) + v.shape[2:]), solved)
-    idx = jnp.repeat(jnp.arange(B), 4)
-    scores, inlier_scores = jax.lax.map(
-        lambda a: _score(points[a[0]], mask[a[0]], inl[a[0]], a[1], a[2], config), (idx, flat.sqs, flat.keys))
-    return jax.vmap(lambda w, s, sc, isc: _select(w, s, sc, isc, config))(
-        mask, solved.sqs, scores.reshape(B, 4), inlier_scores.reshape(B, 4))
+    scores, inlier_scores = jax.lax.map(lambda a: _score(*a, config), (points, mask, inl, solved))
+    return jax.vmap(lambda w, s, sc, isc: _select(w, s, sc, isc, config))(mask, solved.sqs, scores, inlier_scores)
 
 
 def _workers() -> int:

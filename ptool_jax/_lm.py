@@ -11,6 +11,7 @@ from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 __all__ = ["LMState", "lm_minimise"]
 
@@ -32,7 +33,7 @@ def lm_minimise(
     x0: jax.Array,
     lower: jax.Array,
     upper: jax.Array,
-    free: jax.Array,
+    free: np.ndarray,
     weights: jax.Array,
     n_stages: int = 4,
     n_inner: int = 10,
@@ -45,7 +46,9 @@ def lm_minimise(
     Args:
       residual_fn: ``x (P,) -> r (M,)``.
       x0, lower, upper: ``(P,)`` start and bounds.
-      free: ``(P,)`` 1 for optimised parameters, 0 for frozen ones.
+      free: ``(P,)`` static (NumPy) mask, 1 for optimised parameters, 0 for frozen ones.
+        Only the free parameters are differentiated (forward mode, one tangent each) and
+        solved for, so freezing parameters makes every iteration cheaper.
       weights: ``(M,)`` per-residual weights (0 masks padded points).
       n_stages, n_inner: ``n_stages`` stages of ``n_inner`` LM iterations. Stages
         before ``robust_from`` are plain least squares; from it on (when
@@ -55,24 +58,25 @@ def lm_minimise(
     Returns:
       The final :class:`LMState`.
     """
-    free = free.astype(x0.dtype)
+    idx = np.flatnonzero(np.asarray(free))
+    if idx.size == 0:
+        raise ValueError("lm_minimise: no free parameters")
     proj = (lambda x: x) if project is None else project
 
     def clip(x):
         return proj(jnp.clip(x, lower, upper))
 
     def iteration(state: LMState, _):
-        J, r = jax.jacfwd(lambda x: (residual_fn(x),) * 2, has_aux=True)(state.x)
+        J, r = jax.jacfwd(lambda xf: (residual_fn(state.x.at[idx].set(xf)),) * 2, has_aux=True)(state.x[idx])
         c = state.scale
         # IRLS weights of the Cauchy loss: rho'(r)/r = 1 / (1 + r^2/c^2)
         wr = weights * jnp.where(jnp.isinf(c), 1.0, 1.0 / (1.0 + r * r / jnp.where(jnp.isinf(c), 1.0, c * c)))
-        J = J * free
-        H = (J * wr[:, None]).T @ J
-        g = (J * wr[:, None]).T @ r
-        d = jnp.diag(H)
-        A = H + jnp.diag(state.lam * (d + 1e-9) + (1.0 - free))
+        Jw = J * wr[:, None]
+        H = Jw.T @ J
+        g = Jw.T @ r
+        A = H + jnp.diag(state.lam * (jnp.diag(H) + 1e-9))
         step = -jnp.linalg.solve(A, g)
-        x_new = clip(state.x + step * free)
+        x_new = clip(state.x.at[idx].add(step))
         cost_new = _robust_cost(residual_fn(x_new), weights, c)
         ok = jnp.isfinite(cost_new) & (cost_new < state.cost)
         return (

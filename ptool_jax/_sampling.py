@@ -21,6 +21,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ._deform import bend, taper
 from ._superquadric import SUPERPARABOLOID, Superquadric, from_canonical
 
 __all__ = [
@@ -92,23 +93,44 @@ def _paraboloid_profile(u: jax.Array, e1: jax.Array) -> tuple[jax.Array, jax.Arr
     return r, z
 
 
-def _canonical(sq: Superquadric, uv: jax.Array) -> jax.Array:
+def _canonical(sq: Superquadric, uv: jax.Array, variant: str | None = None) -> jax.Array:
     """Canonical undeformed surface point for parameters ``uv`` ``(2,)``."""
     a, (e1, e2) = sq.scale, (sq.shape[0], sq.shape[1])
     sx, sy = _square(uv[1])
     cx, cy = _ball_project(sx, sy, e2)
-    hr, hz = _half_square(uv[0])
-    er, ez = _ball_project(hr, hz, e1)
-    pr, pz = _paraboloid_profile(uv[0], e1)
-    par = sq.kind == SUPERPARABOLOID
-    r = jnp.where(par, pr, er)
-    z = jnp.where(par, pz, ez)
+    if variant == "paraboloid":
+        r, z = _paraboloid_profile(uv[0], e1)
+    elif variant is not None:
+        r, z = _ball_project(*_half_square(uv[0]), e1)
+    else:
+        hr, hz = _half_square(uv[0])
+        er, ez = _ball_project(hr, hz, e1)
+        pr, pz = _paraboloid_profile(uv[0], e1)
+        par = sq.kind == SUPERPARABOLOID
+        r = jnp.where(par, pr, er)
+        z = jnp.where(par, pz, ez)
     return jnp.stack([a[0] * r * cx, a[1] * r * cy, a[2] * z])
+
+
+#: Static ``variant`` of the private samplers: what an SQ is known to be, so the unused
+#: profile and deformations are skipped (a sub-fit's SQ in fitting). ``None``: any SQ.
+VARIANTS = (None, "plain", "tapered", "bent", "paraboloid")
+
+
+def _surface_point(sq: Superquadric, uv: jax.Array, variant: str | None = None) -> jax.Array:
+    q = _canonical(sq, uv, variant)
+    if variant is None:
+        return from_canonical(sq, q)
+    if variant == "tapered":
+        q = taper(q, sq.effective_taper, sq.scale[2])
+    elif variant == "bent":
+        q = bend(q, sq.curvature)
+    return sq.rotation @ q + sq.centre
 
 
 def surface_point(sq: Superquadric, uv: jax.Array) -> jax.Array:
     """Cloud-frame surface point ``(3,)`` of ``sq`` at parameters ``uv`` in [0, 1)^2."""
-    return from_canonical(sq, _canonical(sq, uv))
+    return _surface_point(sq, uv)
 
 
 def surface_point_and_normal(sq: Superquadric, uv: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
@@ -127,16 +149,10 @@ def _cell_centres(nu: int, nv: int, dtype) -> jax.Array:
     return jnp.stack(jnp.meshgrid(u, v, indexing="ij"), -1).reshape(-1, 2)
 
 
-def _sample_surface(sq: Superquadric, key: jax.Array, n: int = 1000, grid: tuple[int, int] = (GRID_U, GRID_V)
-                    ) -> SurfaceSample:
-    """``n`` close-to-uniform samples of one SQ's surface, with exact outward normals.
-
-    Superparaboloids are sampled on their curved surface only (the open rim is
-    not capped), which is what a scanned bowl or spoon head looks like.
-    ``n`` and ``grid`` (the resampling grid, cells along the profile and around z; its
-    cost dominates for small ``n``: a coarser grid is a cheaper, less uniform sample) are
-    static. Batch over SQs with ``jax.vmap(sample_surface, (0, 0, None))``.
-    """
+def _sample_uv(sq: Superquadric, key: jax.Array, n: int, grid: tuple[int, int], variant: str | None = None
+               ) -> jax.Array:
+    """``(n, 2)`` parameters of close-to-uniform surface samples: cells of a ``grid`` over
+    ``uv`` drawn in proportion to their area (stratified), jittered within the cell."""
     dtype = sq.scale.dtype
     nu, nv = grid
     centres = _cell_centres(nu, nv, dtype)
@@ -144,7 +160,7 @@ def _sample_surface(sq: Superquadric, key: jax.Array, n: int = 1000, grid: tuple
     u = jnp.linspace(0.0, 1.0, nu + 1, dtype=dtype).at[0].set(1e-6).at[-1].set(1.0 - 1e-6)
     v = jnp.arange(nv + 1, dtype=dtype) / nv
     uv = jnp.stack(jnp.meshgrid(u, v, indexing="ij"), -1).reshape(-1, 2)
-    c = jax.vmap(lambda t: surface_point(sq, t))(uv).reshape(nu + 1, nv + 1, 3)
+    c = jax.vmap(lambda t: _surface_point(sq, t, variant))(uv).reshape(nu + 1, nv + 1, 3)
     d1 = c[1:, 1:] - c[:-1, :-1]
     d2 = c[:-1, 1:] - c[1:, :-1]
     area = 0.5 * jnp.linalg.norm(jnp.cross(d1, d2), axis=-1).reshape(-1)
@@ -155,9 +171,28 @@ def _sample_surface(sq: Superquadric, key: jax.Array, n: int = 1000, grid: tuple
     cell = jnp.clip(jnp.searchsorted(cdf, targets), 0, nu * nv - 1)
     jitter = jax.random.uniform(k2, (n, 2), dtype) - 0.5
     uv = centres[cell] + jitter * jnp.array([1.0 / nu, 1.0 / nv], dtype)
-    uv = jnp.stack([jnp.clip(uv[:, 0], 1e-6, 1.0 - 1e-6), jnp.mod(uv[:, 1], 1.0)], -1)
-    pts, nrm, _ = jax.vmap(surface_point_and_normal, (None, 0))(sq, uv)
+    return jnp.stack([jnp.clip(uv[:, 0], 1e-6, 1.0 - 1e-6), jnp.mod(uv[:, 1], 1.0)], -1)
+
+
+def _sample_surface(sq: Superquadric, key: jax.Array, n: int = 1000, grid: tuple[int, int] = (GRID_U, GRID_V)
+                    ) -> SurfaceSample:
+    """``n`` close-to-uniform samples of one SQ's surface, with exact outward normals.
+
+    Superparaboloids are sampled on their curved surface only (the open rim is
+    not capped), which is what a scanned bowl or spoon head looks like.
+    ``n`` and ``grid`` (the resampling grid, cells along the profile and around z; its
+    cost dominates for small ``n``: a coarser grid is a cheaper, less uniform sample) are
+    static. Batch over SQs with ``jax.vmap(sample_surface, (0, 0, None))``.
+    """
+    pts, nrm, _ = jax.vmap(surface_point_and_normal, (None, 0))(sq, _sample_uv(sq, key, n, grid))
     return SurfaceSample(pts, nrm)
+
+
+def _sample_points(sq: Superquadric, key: jax.Array, n: int, grid: tuple[int, int], variant: str) -> jax.Array:
+    """The points ``(n, 3)`` of :func:`sample_surface` (the same ones, up to rounding) for an
+    SQ known to be ``variant`` (static, one of :data:`VARIANTS`), skipping the profile and
+    deformations it does not have: about half the cost, for fit scores."""
+    return jax.vmap(lambda t: _surface_point(sq, t, variant))(_sample_uv(sq, key, n, grid, variant))
 
 
 sample_surface = jax.jit(_sample_surface, static_argnames=("n", "grid"))

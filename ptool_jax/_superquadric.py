@@ -129,6 +129,19 @@ def _pow_abs(x: jax.Array, p: jax.Array) -> jax.Array:
     return jnp.exp(0.5 * p * jnp.log(x * x + _EPS))
 
 
+def _section_term(tx: jax.Array, ty: jax.Array, e1: jax.Array, e2: jax.Array):
+    """The cross-section term ``g = (|tx|^(2/e2) + |ty|^(2/e2))^(e2/e1)`` of ``F`` (``tx = x/a1``,
+    ``ty = y/a2``) and its parts ``u = |tx|^(2/e2)``, ``v``, ``pos = u + v > 0``, ``u + v``
+    (1 where not ``pos``)."""
+    u, v = _pow_abs(tx, 2.0 / e2), _pow_abs(ty, 2.0 / e2)
+    xy = u + v
+    # double where: exact 0 on the z axis (an epsilon under this power, whose exponent
+    # e2/e1 can be ~0.05, would lift F there by eps^(e2/e1))
+    pos = xy > 0
+    xy_safe = jnp.where(pos, xy, 1.0)
+    return u, v, pos, xy_safe, jnp.where(pos, jnp.exp((e2 / e1) * jnp.log(xy_safe)), 0.0)
+
+
 def inside_outside_canonical(q: jax.Array, scale: jax.Array, shape: jax.Array, kind: jax.Array) -> jax.Array:
     """Inside-outside ``F`` of an undeformed SQ at canonical-frame point ``q`` ``(3,)``.
 
@@ -139,14 +152,26 @@ def inside_outside_canonical(q: jax.Array, scale: jax.Array, shape: jax.Array, k
     """
     a1, a2, a3 = scale[0], scale[1], scale[2]
     e1, e2 = shape[0], shape[1]
-    xy = _pow_abs(q[0] / a1, 2.0 / e2) + _pow_abs(q[1] / a2, 2.0 / e2)
-    # double where: exact 0 on the z axis (an epsilon under this power, whose exponent
-    # e2/e1 can be ~0.05, would lift F there by eps^(e2/e1))
-    pos = xy > 0
-    g = jnp.where(pos, jnp.exp((e2 / e1) * jnp.log(jnp.where(pos, xy, 1.0))), 0.0)
+    g = _section_term(q[0] / a1, q[1] / a2, e1, e2)[-1]
     f_ell = g + _pow_abs(q[2] / a3, 2.0 / e1)
     f_par = g - q[2] / a3
     return jnp.where(kind == SUPERPARABOLOID, f_par, f_ell)
+
+
+def paraboloid_value_and_grad(q: jax.Array, scale: jax.Array, shape: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Superparaboloid ``F`` of :func:`inside_outside_canonical` at ``q`` ``(3,)`` and its
+    gradient ``dF/dq`` ``(3,)`` in closed form (equal to ``jax.grad`` of it, at the cost of
+    one evaluation: differentiating a Sampson distance ``F / |grad F|`` then needs first
+    derivatives only)."""
+    a1, a2, a3 = scale[0], scale[1], scale[2]
+    e1, e2 = shape[0], shape[1]
+    tx, ty = q[0] / a1, q[1] / a2
+    u, v, pos, xy_safe, g = _section_term(tx, ty, e1, e2)
+    # d g / d x = (e2/e1) g/xy * (2/e2) u tx / ((tx^2 + eps) a1), likewise y
+    c = jnp.where(pos, (2.0 / e1) * g / xy_safe, 0.0)
+    grad = jnp.stack([c * u * tx / ((tx * tx + _EPS) * a1), c * v * ty / ((ty * ty + _EPS) * a2),
+                      -1.0 / a3 + 0.0 * q[2]])
+    return g - q[2] / a3, grad
 
 
 def to_local(sq: Superquadric, x: jax.Array) -> jax.Array:

@@ -81,6 +81,33 @@ def test_samples_lie_on_the_surface_with_exact_normals(kind):
         assert np.all(cos > 1.0 - 1e-5), f"worst normal cos {cos.min()}"
 
 
+def test_paraboloid_closed_form_gradient_equals_autodiff():
+    from ptool_jax._superquadric import inside_outside_canonical, paraboloid_value_and_grad
+
+    rng = np.random.default_rng(5)
+    auto = jax.value_and_grad(lambda q, a, e: inside_outside_canonical(q, a, e, pt.SUPERPARABOLOID))
+    for i in range(100):
+        q = rng.normal(size=3) * 0.1
+        if i % 10 == 0:
+            q[i % 20 // 10] = 0.0  # on a coordinate plane (the |x|^p terms' kinks)
+        a, e = rng.uniform(0.02, 0.1, 3), rng.uniform(0.2, 1.9, 2)
+        F, g = paraboloid_value_and_grad(jnp.asarray(q), jnp.asarray(a), jnp.asarray(e))
+        F2, g2 = auto(jnp.asarray(q), jnp.asarray(a), jnp.asarray(e))
+        assert float(F) == pytest.approx(float(F2), rel=1e-12, abs=1e-15)
+        np.testing.assert_allclose(g, g2, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_variant_point_sampler_gives_the_general_samplers_points(kind):
+    from ptool_jax._sampling import _sample_points
+
+    rng = np.random.default_rng(6)
+    for i in range(3):
+        sq = random_sq(rng, kind)
+        general = pt.sample_surface(sq, jax.random.key(i), 400, (24, 48)).points
+        np.testing.assert_allclose(_sample_points(sq, jax.random.key(i), 400, (24, 48), kind), general, atol=1e-12)
+
+
 @pytest.mark.parametrize("shape", [(1.0, 1.0), (0.1, 0.1), (1.9, 1.9), (0.3, 1.5)])
 def test_sampling_is_close_to_uniform(shape):
     sq = pt.Superquadric.create([0.05, 0.08, 0.03], shape)
