@@ -191,7 +191,8 @@ def _sample_surface(sq: Superquadric, key: jax.Array, n: int = 1000, grid: tuple
 def _sample_points(sq: Superquadric, key: jax.Array, n: int, grid: tuple[int, int], variant: str) -> jax.Array:
     """The points ``(n, 3)`` of :func:`sample_surface` (the same ones, up to rounding) for an
     SQ known to be ``variant`` (static, one of :data:`VARIANTS`), skipping the profile and
-    deformations it does not have: about half the cost, for fit scores."""
+    deformations it does not have, for fit scores: 0.2-0.7 of the time (measured;
+    plain and paraboloid the least)."""
     return jax.vmap(lambda t: _surface_point(sq, t, variant))(_sample_uv(sq, key, n, grid, variant))
 
 
