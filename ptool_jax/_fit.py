@@ -471,6 +471,12 @@ class _Solved(NamedTuple):
     keys: jax.Array  # (4,) PRNG keys of their surface samples for the scores
 
 
+def _slot_variants(config: FitConfig) -> tuple[str, ...]:
+    """What the SQ in each of the 4 result slots (order of :data:`SUBFITS`) is: the last one is
+    the plain fit again when the paraboloid sub-fit is skipped."""
+    return SUBFITS[:3] + ("paraboloid" if "paraboloid" in config.subfits else "plain",)
+
+
 def _inliers(points: jax.Array, mask: jax.Array, config: FitConfig) -> jax.Array:
     """Phase 1 of :func:`fit_points`: the non-outlier mask ``(N,)`` (an ``(N, N)`` distance matrix)."""
     mask = mask.astype(points.dtype)
@@ -557,7 +563,8 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
 
     xs = jnp.stack([xe, xt, xb, xp])
     Rs = jnp.stack([Re, Rt, Rb, Rp])
-    kinds = jnp.array([SUPERELLIPSOID] * 3 + [SUPERPARABOLOID if use["paraboloid"] else SUPERELLIPSOID], jnp.int32)
+    kinds = jnp.array([SUPERPARABOLOID if v == "paraboloid" else SUPERELLIPSOID for v in _slot_variants(config)],
+                      jnp.int32)
     sqs = jax.vmap(lambda x, R, k: _to_sq(x, R, k, V, mu, L))(xs, Rs, kinds)
     return _Solved(sqs, jax.random.split(key, 4))
 
@@ -584,11 +591,11 @@ def _score(points: jax.Array, mask: jax.Array, inl: jax.Array, solved: _Solved,
     each. One sub-fit after the other (an ``(N, N)`` distance matrix each; batched, such
     tensors are several times slower on CPU), each sampled as what it is (no deformation
     a sub-fit does not have)."""
-    variants = SUBFITS[:3] + ("paraboloid" if "paraboloid" in config.subfits else "plain",)
-    out = [_scores(points, mask.astype(points.dtype), inl,
+    mask = mask.astype(points.dtype)
+    out = [_scores(points, mask, inl,
                    _sample_points(jax.tree.map(lambda v, j=j: v[j], solved.sqs), solved.keys[j], config.n_points,
-                                  SCORE_GRID, variants[j]), config.select)
-           for j in range(4)]
+                                  SCORE_GRID, variant), config.select)
+           for j, variant in enumerate(_slot_variants(config))]
     return jnp.stack([o[0] for o in out]), jnp.stack([o[1] for o in out])
 
 

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from ._deform import bend, taper
-from ._superquadric import SUPERPARABOLOID, Superquadric, from_canonical
+from ._superquadric import SUPERPARABOLOID, Superquadric
 
 __all__ = [
     "SurfaceSample",
@@ -98,32 +98,25 @@ def _canonical(sq: Superquadric, uv: jax.Array, variant: str | None = None) -> j
     a, (e1, e2) = sq.scale, (sq.shape[0], sq.shape[1])
     sx, sy = _square(uv[1])
     cx, cy = _ball_project(sx, sy, e2)
-    if variant == "paraboloid":
-        r, z = _paraboloid_profile(uv[0], e1)
-    elif variant is not None:
-        r, z = _ball_project(*_half_square(uv[0]), e1)
-    else:
-        hr, hz = _half_square(uv[0])
-        er, ez = _ball_project(hr, hz, e1)
+    if variant != "paraboloid":
+        er, ez = _ball_project(*_half_square(uv[0]), e1)
+    if variant in (None, "paraboloid"):
         pr, pz = _paraboloid_profile(uv[0], e1)
+    if variant is None:
         par = sq.kind == SUPERPARABOLOID
-        r = jnp.where(par, pr, er)
-        z = jnp.where(par, pz, ez)
+        r, z = jnp.where(par, pr, er), jnp.where(par, pz, ez)
+    else:
+        r, z = (pr, pz) if variant == "paraboloid" else (er, ez)
     return jnp.stack([a[0] * r * cx, a[1] * r * cy, a[2] * z])
 
 
-#: Static ``variant`` of the private samplers: what an SQ is known to be, so the unused
-#: profile and deformations are skipped (a sub-fit's SQ in fitting). ``None``: any SQ.
-VARIANTS = (None, "plain", "tapered", "bent", "paraboloid")
-
-
 def _surface_point(sq: Superquadric, uv: jax.Array, variant: str | None = None) -> jax.Array:
-    q = _canonical(sq, uv, variant)
-    if variant is None:
-        return from_canonical(sq, q)
-    if variant == "tapered":
+    """:func:`surface_point`; a static ``variant`` (see :func:`_sample_points`) skips the
+    profile and deformations the SQ does not have."""
+    q = _canonical(sq, uv, variant)  # then the steps of from_canonical: taper, bend, pose
+    if variant in (None, "tapered"):
         q = taper(q, sq.effective_taper, sq.scale[2])
-    elif variant == "bent":
+    if variant in (None, "bent"):
         q = bend(q, sq.curvature)
     return sq.rotation @ q + sq.centre
 
@@ -190,7 +183,8 @@ def _sample_surface(sq: Superquadric, key: jax.Array, n: int = 1000, grid: tuple
 
 def _sample_points(sq: Superquadric, key: jax.Array, n: int, grid: tuple[int, int], variant: str) -> jax.Array:
     """The points ``(n, 3)`` of :func:`sample_surface` (the same ones, up to rounding) for an
-    SQ known to be ``variant`` (static, one of :data:`VARIANTS`), skipping the profile and
+    SQ known to be ``variant`` (static: ``"plain"``, ``"tapered"``, ``"bent"`` or
+    ``"paraboloid"``, i.e. one of the sub-fits of fitting), skipping the profile and
     deformations it does not have, for fit scores: 0.2-0.7 of the time (measured;
     plain and paraboloid the least)."""
     return jax.vmap(lambda t: _surface_point(sq, t, variant))(_sample_uv(sq, key, n, grid, variant))

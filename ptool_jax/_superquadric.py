@@ -169,8 +169,7 @@ def paraboloid_value_and_grad(q: jax.Array, scale: jax.Array, shape: jax.Array) 
     u, v, pos, xy_safe, g = _section_term(tx, ty, e1, e2)
     # d g / d x = (e2/e1) g/xy * (2/e2) u tx / ((tx^2 + eps) a1), likewise y
     c = jnp.where(pos, (2.0 / e1) * g / xy_safe, 0.0)
-    grad = jnp.stack([c * u * tx / ((tx * tx + _EPS) * a1), c * v * ty / ((ty * ty + _EPS) * a2),
-                      -1.0 / a3 + 0.0 * q[2]])
+    grad = jnp.stack([c * u * tx / ((tx * tx + _EPS) * a1), c * v * ty / ((ty * ty + _EPS) * a2), -1.0 / a3])
     return g - q[2] / a3, grad
 
 
