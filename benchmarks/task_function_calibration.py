@@ -42,8 +42,13 @@ def our_ptools(path: str | None, names: list[str], masses: np.ndarray):
         return d["vectors"][tool >= 0], tool[tool >= 0]
     data = pt.find_data_dir()
     V, tool = [], []
+    meshes = sorted(p.name for p in (data / "toolweb" / "meshes").iterdir())
     for i, (n, m) in enumerate(zip(names, masses)):
-        e = pt.extract_ptools(data / "toolweb" / "meshes" / n, float(m), key=0)
+        mesh = pt.match_label_name(n, meshes)
+        if mesh is None:  # three reference names (bowl_3dwh, bowl_9, bowl_10) have no mesh in the data
+            print(f"note: no mesh for reference tool {n}; skipped", file=sys.stderr)
+            continue
+        e = pt.extract_ptools(data / "toolweb" / "meshes" / mesh, float(m), key=0)
         V.append(e.vectors)
         tool += [i] * len(e.vectors)
     V, tool = np.concatenate(V), np.array(tool)

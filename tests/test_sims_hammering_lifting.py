@@ -53,6 +53,33 @@ def test_lifting_scene_has_only_the_intended_contacts():
     assert d.ncon <= 13  # the pancake resting on its support, nothing touching the tool yet
 
 
+def test_pancake_hinge_limits_are_radians():
+    """The ring hinges stop at +-PANCAKE_HINGE_RANGE rad (MJCF reads angles in degrees by default,
+    which once made the limit 0.8 degrees and the pancake rigid), and a ring sphere off the
+    tool droops under its own weight, by about torque / stiffness."""
+    import mujoco
+
+    from sims_mjx import tool_geometry
+
+    m = L.build_spec(tool_geometry(EXAMPLE_TOOLS["spatula"], L.NAME), np.zeros(6)).compile()
+    hinges = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
+    assert len(hinges) == L.PANCAKE_N_RING
+    np.testing.assert_allclose(m.jnt_range[hinges], [[-L.PANCAKE_HINGE_RANGE, L.PANCAKE_HINGE_RANGE]] * len(hinges))
+    # the pancake alone, held by its centre: each ring sphere sags to torque / stiffness
+    d = mujoco.MjData(m)
+    m.opt.gravity[:] = 0.0
+    free = m.joint("pancake_free")
+    m.dof_damping[free.dofadr[0]:free.dofadr[0] + 6] = 1e6  # pin the centre sphere in place
+    m.opt.gravity[2] = L.GRAVITY
+    d.qpos[free.qposadr[0] + 2] += 0.05  # lift it off the support
+    for _ in range(2000):
+        mujoco.mj_step(m, d)
+    lever = L.PANCAKE_RING_R / 2
+    expect = L.PANCAKE_RING_MASS * -L.GRAVITY * lever / L.PANCAKE_HINGE_STIFFNESS  # rad, small-angle
+    sag = np.abs(d.qpos[[m.jnt_qposadr[j] for j in hinges]])
+    np.testing.assert_allclose(sag, expect, rtol=0.1)
+
+
 @pytest.mark.skipif(not os.environ.get("PTOOL_SLOW"), reason="MJX lifting compile ~1-2 min; PTOOL_SLOW=1 runs it")
 def test_lifting_engines_agree_on_categories():
     V = _v("spatula", "pencil")

@@ -22,8 +22,12 @@ def checked_perturbation(name: str, n_geoms: int, tool: ToolGeometry, perturbati
 
 
 def new_spec(name: str, timestep: float, gravity: float) -> mujoco.MjSpec:
-    """An empty ``MjSpec`` named ``name`` with timestep (s) and vertical gravity (m/s^2) set."""
+    """An empty ``MjSpec`` named ``name`` with timestep (s) and vertical gravity (m/s^2) set.
+
+    Angles (joint ranges) are in radians: MJCF's default unit is degrees, which once made
+    the pancake's 0.8 rad hinge limit 0.8 degrees (a rigid pancake)."""
     spec = mujoco.MjSpec()
+    spec.compiler.degree = False
     spec.modelname = name
     spec.option.timestep = timestep
     spec.option.gravity = [0.0, 0.0, gravity]

@@ -43,6 +43,9 @@ N_TOOL_GEOMS = 16
 TIMESTEP = 0.002  # s
 N_STEPS = 2800  # 5.6 s: slide <= 2.1 s, lift <= 2.5 s, hold 1 s
 RECORD_EVERY = 20
+#: Bumped when the scene or the measurement changes (labels of another version are not resumed).
+#: 2: the hinge limit is 0.8 rad as meant (it compiled as 0.8 degrees: a rigid pancake).
+SCENE_VERSION = 2
 #: Provisional category thresholds (score in [0, 3]); original 0.565 / 2 / 2.6468. Calibrated later.
 THRESHOLDS = (0.565, 2.0, 2.6468)
 
