@@ -91,10 +91,10 @@ class FitConfig(NamedTuple):
       (default, the paper's bounding-box bound) or ``"radius"`` (for partial views).
       On ToolWeb segments the defaults gave the lowest fit scores; for partial views
       of whole shapes use :data:`PARTIAL_VIEW`.
-    select: how the sub-fit is chosen: ``"symmetric"`` (default, the paper's)
-      ``D(P,S) + D(S,P)``, or ``"points"``: ``D(P,S)`` alone, which does not penalise
-      surface where the cloud has no points (a partial view's hidden side). The
-      reported ``fit_score`` is ``D(P,S) + D(S,P)`` either way.
+    select: how the coarse stage's start and the sub-fit are chosen: ``"symmetric"``
+      (default, the paper's) ``D(P,S) + D(S,P)``, or ``"points"``: ``D(P,S)`` alone, which
+      does not penalise surface where the cloud has no points (a partial view's hidden
+      side). The reported ``fit_score`` is ``D(P,S) + D(S,P)`` either way.
     subfits: which of :data:`SUBFITS` to run and choose from (the others are skipped
       and reported with score inf); the plain fit always runs, as the others start from it.
     dtype: solver precision of the host wrappers. float32 measured as accurate as
@@ -133,7 +133,7 @@ class FitConfig(NamedTuple):
 #: image): scales may reach twice the data's radius, the radial distance as the cost, and
 #: the sub-fit chosen by ``D(P,S)`` alone. On the synthetic partial views of
 #: ``benchmarks/fit_accuracy.py`` (the 60% of points nearest a random surface point)
-#: this raised the success rate from the defaults' 0.08 to 0.80 on plain shapes, 0.04 to
+#: this raised the success rate from the defaults' 0.08 to 0.88 on plain shapes, 0.04 to
 #: 0.68 on tapered and 0.00 to 0.40 on bent ones.
 PARTIAL_VIEW = FitConfig(cost="radial", extent="radius", select="points")
 
@@ -245,7 +245,12 @@ def _symmetric_from(d2: jax.Array, p_to_s: jax.Array, w: jax.Array) -> jax.Array
     ``d2`` ``(N, K)`` and each point's distance to its nearest sample ``p_to_s`` ``(N,)``."""
     # an additive mask (not a broadcast where, which XLA CPU materialises: 3x slower, measured)
     s_to_p = jnp.sqrt(jnp.min(d2 + jnp.where(w > 0, 0.0, _FAR)[:, None], axis=0))
-    return jnp.sum(jnp.where(w > 0, p_to_s, 0.0)) / jnp.maximum(jnp.sum(w > 0), 1) + jnp.mean(s_to_p)
+    return _mean_over(p_to_s, w) + jnp.mean(s_to_p)
+
+
+def _mean_over(v: jax.Array, w: jax.Array) -> jax.Array:
+    """Mean of ``v`` over the entries with ``w > 0`` (0 if none)."""
+    return jnp.sum(jnp.where(w > 0, v, 0.0)) / jnp.maximum(jnp.sum(w > 0), 1)
 
 
 def symmetric_distance(P: jax.Array, mask: jax.Array, S: jax.Array) -> jax.Array:
@@ -267,7 +272,7 @@ def _scores(P: jax.Array, mask: jax.Array, inliers: jax.Array, S: jax.Array,
     d2 = _pairwise_sq(P, S)
     p_to_s = jnp.sqrt(jnp.min(d2, axis=1))
     if select == "points":
-        sel = jnp.sum(jnp.where(inliers > 0, p_to_s, 0.0)) / jnp.maximum(jnp.sum(inliers > 0), 1)
+        sel = _mean_over(p_to_s, inliers)
     else:
         sel = _symmetric_from(d2, p_to_s, inliers)
     return _symmetric_from(d2, p_to_s, mask), sel
@@ -508,13 +513,19 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
         return st.x, _trimmed_cost(resid(st.x, R0, q_lm[:n_pts]), w_lm[:n_pts])
 
     def coarse_score(xs, Rs, kind):
-        """D(P,S) + D(S,P) of each start on the LM points: compares starts by geometry, which
-        a (trimmed) residual cost does not (a sliver fitting part of the cloud scores well)."""
+        """The selection score (``config.select``: D(P,S) + D(S,P), or D(P,S) alone) of each
+        start on the LM points: compares starts by geometry, which a (trimmed) residual cost
+        does not (a sliver fitting part of the cloud scores well). With ``"points"`` the
+        hidden side of a partial view is not penalised here either: scoring the starts
+        symmetrically chose starts that hug the visible patch (measured on the synthetic
+        partial views with :data:`PARTIAL_VIEW`: success 0.80 -> 0.88 on plain shapes)."""
         eye, zero, one = jnp.eye(3, dtype=dtype), jnp.zeros(3, dtype), jnp.asarray(1.0, dtype)
 
         def one_start(x, R, k):
             S = _sample_points(_to_sq(x, R, kind, eye, zero, one), k, m, COARSE_SCORE_GRID,
                                "paraboloid" if kind == SUPERPARABOLOID else "plain")
+            if config.select == "points":
+                return _mean_over(jnp.sqrt(jnp.min(_pairwise_sq(q_lm, S), axis=1)), w_lm)
             return symmetric_distance(q_lm, w_lm, S)
 
         return jax.lax.map(lambda a: one_start(*a), (xs, Rs, jax.random.split(key, xs.shape[0])))
