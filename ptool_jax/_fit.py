@@ -264,18 +264,19 @@ def symmetric_distance(P: jax.Array, mask: jax.Array, S: jax.Array) -> jax.Array
     return _symmetric_from(d2, jnp.sqrt(jnp.min(d2, axis=1)), mask)
 
 
+def _selection_from(d2: jax.Array, p_to_s: jax.Array, w: jax.Array, select: str) -> jax.Array:
+    """The score that chooses among fits (``select`` of :class:`FitConfig`, static) over the
+    points with ``w > 0``: ``D(P,S) + D(S,P)``, or with ``"points"`` only ``D(P,S)``."""
+    return _mean_over(p_to_s, w) if select == "points" else _symmetric_from(d2, p_to_s, w)
+
+
 def _scores(P: jax.Array, mask: jax.Array, inliers: jax.Array, S: jax.Array,
             select: str = "symmetric") -> tuple[jax.Array, jax.Array]:
-    """:func:`symmetric_distance` on all valid points, and the selection score on the
-    ``inliers`` only (one distance matrix): the same symmetric distance, or with
-    ``select="points"`` only ``D(P,S)``."""
+    """:func:`symmetric_distance` on all valid points, and the selection score
+    (:func:`_selection_from`) on the ``inliers`` only, from one distance matrix."""
     d2 = _pairwise_sq(P, S)
     p_to_s = jnp.sqrt(jnp.min(d2, axis=1))
-    if select == "points":
-        sel = _mean_over(p_to_s, inliers)
-    else:
-        sel = _symmetric_from(d2, p_to_s, inliers)
-    return _symmetric_from(d2, p_to_s, mask), sel
+    return _symmetric_from(d2, p_to_s, mask), _selection_from(d2, p_to_s, inliers, select)
 
 
 def _rim_side(q: jax.Array, w: jax.Array, k: jax.Array) -> jax.Array:
@@ -524,9 +525,8 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
         def one_start(x, R, k):
             S = _sample_points(_to_sq(x, R, kind, eye, zero, one), k, m, COARSE_SCORE_GRID,
                                "paraboloid" if kind == SUPERPARABOLOID else "plain")
-            if config.select == "points":
-                return _mean_over(jnp.sqrt(jnp.min(_pairwise_sq(q_lm, S), axis=1)), w_lm)
-            return symmetric_distance(q_lm, w_lm, S)
+            d2 = _pairwise_sq(q_lm, S)
+            return _selection_from(d2, jnp.sqrt(jnp.min(d2, axis=1)), w_lm, config.select)
 
         return jax.lax.map(lambda a: one_start(*a), (xs, Rs, jax.random.split(key, xs.shape[0])))
 

@@ -67,10 +67,8 @@ def test_pancake_hinge_limits_are_radians():
     np.testing.assert_allclose(m.jnt_range[hinges], [[-L.PANCAKE_HINGE_RANGE, L.PANCAKE_HINGE_RANGE]] * len(hinges))
     # the pancake alone, held by its centre: each ring sphere sags to torque / stiffness
     d = mujoco.MjData(m)
-    m.opt.gravity[:] = 0.0
     free = m.joint("pancake_free")
     m.dof_damping[free.dofadr[0]:free.dofadr[0] + 6] = 1e6  # pin the centre sphere in place
-    m.opt.gravity[2] = L.GRAVITY
     d.qpos[free.qposadr[0] + 2] += 0.05  # lift it off the support
     for _ in range(2000):
         mujoco.mj_step(m, d)
