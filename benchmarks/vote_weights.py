@@ -62,10 +62,26 @@ def candidates(path: Path, mass: float, cache: Path, n_seeds: int,
     return {"fit": s.fit, "features": s.features}
 
 
+def meshes_and_masses(names: list[str], data: Path) -> tuple[list[Path | None], np.ndarray, list[int]]:
+    """The mesh file of each reference tool (None if absent), the authors' masses (kg, ``(T,)``)
+    and the indices of the tools with a mesh."""
+    import scipy.io
+
+    masses = np.ravel(scipy.io.loadmat(str(data / "toolweb/reference/extracted_ptools_22-Nov-2017.mat"))
+                      ["tool_masses"]).astype(float)
+    meshes = toolweb_meshes(names, data)
+    return meshes, masses, [i for i, p in enumerate(meshes) if p is not None]
+
+
+def winner_index(fit: np.ndarray, raw: np.ndarray, inside: np.ndarray, w_task: float) -> int:
+    """Index of the vote's winner among the in-domain candidates (all if none is)."""
+    keep = np.nonzero(_voted_on(inside))[0]
+    return int(keep[np.argmax(vote(fit[keep], raw[keep], (1.0, w_task)))])
+
+
 def winner(fit: np.ndarray, raw: np.ndarray, inside: np.ndarray, w_task: float) -> float:
     """Raw output of the vote's winner among the in-domain candidates (all if none is)."""
-    keep = _voted_on(inside)
-    return float(raw[keep][np.argmax(vote(fit[keep], raw[keep], (1.0, w_task)))])
+    return float(raw[winner_index(fit, raw, inside, w_task)])
 
 
 def main() -> None:
@@ -79,12 +95,8 @@ def main() -> None:
     cache = Path(args.cache)
     cache.mkdir(parents=True, exist_ok=True)
     _, names, tool_ref, data = reference()
-    import scipy.io
-
-    masses = np.ravel(scipy.io.loadmat(str(data / "toolweb/reference/extracted_ptools_22-Nov-2017.mat"))
-                      ["tool_masses"]).astype(float)
-    meshes = toolweb_meshes(names, data)
-    use = [i for i, p in enumerate(meshes) if p is not None][: args.limit]
+    meshes, masses, use = meshes_and_masses(names, data)
+    use = use[: args.limit]
     log(f"candidates of {len(use)} ToolWeb meshes, {args.seeds} seeds")
     t0 = time.perf_counter()
     cands = {}
