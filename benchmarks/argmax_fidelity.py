@@ -35,8 +35,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _baseline import emit, log  # noqa: E402
-from sims_calibration import reference, targets  # noqa: E402
-from vote_weights import candidates, meshes_and_masses, winner_index  # noqa: E402
+from sims_calibration import targets  # noqa: E402
+from vote_weights import toolweb_candidates, winner_index  # noqa: E402
 
 from project import DEFAULT_WEIGHTS, TASK_NAMES, resolve_task_function  # noqa: E402
 from project import _metrics as metrics  # noqa: E402
@@ -52,12 +52,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results" / "argmax_fidelity.json"))
     args = ap.parse_args()
-    cache = Path(args.cache)
-    cache.mkdir(parents=True, exist_ok=True)
-    _, names, tool_ref, data = reference()
-    meshes, masses, use = meshes_and_masses(names, data)
-    log(f"candidates of {len(use)} ToolWeb meshes")
-    cands = {i: candidates(meshes[i], float(masses[i]), cache, args.seeds) for i in use}
+    names, tool_ref, data, use, cands = toolweb_candidates(Path(args.cache), args.seeds)
     out = {"n_tools": len(use), "n_seeds": args.seeds, "weights": list(DEFAULT_WEIGHTS), "tasks": {}}
     for task in args.tasks.split(","):
         t0 = time.perf_counter()

@@ -21,6 +21,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _baseline import emit  # noqa: E402
+from projection_calibration import toolweb_meshes  # noqa: E402
 from sims_calibration import reference, targets  # noqa: E402
 
 import ptool_jax as pt  # noqa: E402
@@ -42,13 +43,11 @@ def our_ptools(path: str | None, names: list[str], masses: np.ndarray):
         return d["vectors"][tool >= 0], tool[tool >= 0]
     data = pt.find_data_dir()
     V, tool = [], []
-    meshes = sorted(p.name for p in (data / "toolweb" / "meshes").iterdir())
-    for i, (n, m) in enumerate(zip(names, masses)):
-        mesh = pt.match_label_name(n, meshes)
+    for i, (n, m, mesh) in enumerate(zip(names, masses, toolweb_meshes(names, data))):
         if mesh is None:  # three reference names (bowl_3dwh, bowl_9, bowl_10) have no mesh in the data
             print(f"note: no mesh for reference tool {n}; skipped", file=sys.stderr)
             continue
-        e = pt.extract_ptools(data / "toolweb" / "meshes" / mesh, float(m), key=0)
+        e = pt.extract_ptools(mesh, float(m), key=0)
         V.append(e.vectors)
         tool += [i] * len(e.vectors)
     V, tool = np.concatenate(V), np.array(tool)

@@ -62,15 +62,27 @@ def candidates(path: Path, mass: float, cache: Path, n_seeds: int,
     return {"fit": s.fit, "features": s.features}
 
 
-def meshes_and_masses(names: list[str], data: Path) -> tuple[list[Path | None], np.ndarray, list[int]]:
-    """The mesh file of each reference tool (None if absent), the authors' masses (kg, ``(T,)``)
-    and the indices of the tools with a mesh."""
+def toolweb_candidates(cache: Path, n_seeds: int, fit_config: pt.FitConfig = pt.FitConfig(),
+                       limit: int | None = None) -> tuple[list[str], np.ndarray, Path, list[int], dict]:
+    """``(names, tool_ref, data, use, cands)``: the reference tool names and p-tool -> tool
+    index (:func:`sims_calibration.reference`), the data folder, the indices of the tools with
+    a mesh (the first ``limit``), and :func:`candidates` of each of them (the authors' masses),
+    projected once and cached under ``cache``."""
     import scipy.io
 
+    cache.mkdir(parents=True, exist_ok=True)
+    _, names, tool_ref, data = reference()
     masses = np.ravel(scipy.io.loadmat(str(data / "toolweb/reference/extracted_ptools_22-Nov-2017.mat"))
                       ["tool_masses"]).astype(float)
     meshes = toolweb_meshes(names, data)
-    return meshes, masses, [i for i, p in enumerate(meshes) if p is not None]
+    use = [i for i, p in enumerate(meshes) if p is not None][:limit]
+    log(f"candidates of {len(use)} ToolWeb meshes, {n_seeds} seeds")
+    cands = {}
+    for n, i in enumerate(use):
+        cands[i] = candidates(meshes[i], float(masses[i]), cache, n_seeds, fit_config)
+        if n % 10 == 0:
+            log(f"  {n + 1}/{len(use)} {meshes[i].stem}: {len(cands[i]['fit'])} candidates")
+    return names, tool_ref, data, use, cands
 
 
 def winner_index(fit: np.ndarray, raw: np.ndarray, inside: np.ndarray, w_task: float) -> int:
@@ -92,19 +104,9 @@ def main() -> None:
     ap.add_argument("--partial-view", action="store_true", help="fit the seeded clouds with pt.PARTIAL_VIEW")
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results" / "vote_weights.json"))
     args = ap.parse_args()
-    cache = Path(args.cache)
-    cache.mkdir(parents=True, exist_ok=True)
-    _, names, tool_ref, data = reference()
-    meshes, masses, use = meshes_and_masses(names, data)
-    use = use[: args.limit]
-    log(f"candidates of {len(use)} ToolWeb meshes, {args.seeds} seeds")
     t0 = time.perf_counter()
-    cands = {}
-    for n, i in enumerate(use):
-        cands[i] = candidates(meshes[i], float(masses[i]), cache, args.seeds,
-                              pt.PARTIAL_VIEW if args.partial_view else pt.FitConfig())
-        if n % 10 == 0:
-            log(f"  {n + 1}/{len(use)} {meshes[i].stem}: {len(cands[i]['fit'])} candidates")
+    names, tool_ref, data, use, cands = toolweb_candidates(
+        Path(args.cache), args.seeds, pt.PARTIAL_VIEW if args.partial_view else pt.FitConfig(), args.limit)
     out = {"n_tools": len(use), "n_seeds": args.seeds, "default_weights": list(DEFAULT_WEIGHTS),
            "fit_config": "PARTIAL_VIEW" if args.partial_view else "FitConfig()",
            "seconds_candidates": time.perf_counter() - t0, "task_weights": list(TASK_WEIGHTS), "tasks": {}}
