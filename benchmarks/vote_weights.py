@@ -10,7 +10,9 @@ replays the vote for each task weight (``w_fit = 1``): per task, the accuracy an
 accuracy of the shipped task function's categories against the ToolWeb targets (human
 labels for hammering, lifting and scooping; for rolling and cutting the categories the
 authors' Gazebo outputs imply with the original thresholds, as in ``sims_calibration.py``)
-and the Spearman correlation of the winning candidate's raw output with the targets.
+and the Spearman correlation of the winning candidate's raw output with the targets; and,
+for each task weight against the default one, the mean-over-tasks differences of both with
+95% intervals from a paired bootstrap over the tools (:func:`paired_bootstrap`).
 
 ToolWeb only: the test scans are never used. The candidates are cached per mesh under
 ``--cache`` (fit scores and features: task outputs are recomputed from the features with
@@ -41,7 +43,7 @@ from project import DEFAULT_WEIGHTS, TASK_NAMES, resolve_task_function, score_ca
 from project import _metrics as metrics  # noqa: E402
 from project._project import _task_scores, _voted_on  # noqa: E402
 
-TASK_WEIGHTS = (0.0, 0.1, 0.25, 0.35, 0.5, 0.75, 1.0, 2.0)
+TASK_WEIGHTS = tuple(sorted({0.0, 0.1, 0.25, 0.35, 0.5, 0.75, 1.0, 2.0, DEFAULT_WEIGHTS[1]}))
 
 
 def candidates(path: Path, mass: float, cache: Path, n_seeds: int,
@@ -96,12 +98,36 @@ def winner(fit: np.ndarray, raw: np.ndarray, inside: np.ndarray, w_task: float) 
     return float(raw[winner_index(fit, raw, inside, w_task)])
 
 
+def paired_bootstrap(metric, a: dict, b: dict, truth: dict, n_draws: int, seed: int = 0) -> dict:
+    """Mean over tasks of ``metric(b) - metric(a)`` with a 95% interval.
+
+    Args:
+      metric: ``(values (n,), truth (n,)) -> float | None`` (None counts as 0).
+      a, b, truth: task -> ``(n_task,)`` arrays over the same tools.
+      n_draws: bootstrap draws; each resamples every task's tools with replacement, the
+        same tools for ``a`` and ``b``.
+    Returns:
+      ``{"difference", "ci95": [lo, hi], "draws"}``.
+    """
+    rng = np.random.default_rng(seed)
+
+    def mean_diff(idx):
+        return float(np.mean([(metric(b[k][i], truth[k][i]) or 0.0) - (metric(a[k][i], truth[k][i]) or 0.0)
+                              for k, i in idx.items()]))
+
+    full = mean_diff({k: np.arange(len(truth[k])) for k in truth})
+    draws = [mean_diff({k: rng.integers(0, len(truth[k]), len(truth[k])) for k in truth}) for _ in range(n_draws)]
+    return {"difference": full, "ci95": [float(np.percentile(draws, 2.5)), float(np.percentile(draws, 97.5))],
+            "draws": n_draws}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cache", default="/tmp/ptool_votes", help="folder of the per-mesh candidates")
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--limit", type=int, default=None, help="only the first N meshes (smoke test)")
     ap.add_argument("--partial-view", action="store_true", help="fit the seeded clouds with pt.PARTIAL_VIEW")
+    ap.add_argument("--draws", type=int, default=2000, help="bootstrap draws of the comparison with the default")
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results" / "vote_weights.json"))
     args = ap.parse_args()
     t0 = time.perf_counter()
@@ -110,6 +136,7 @@ def main() -> None:
     out = {"n_tools": len(use), "n_seeds": args.seeds, "default_weights": list(DEFAULT_WEIGHTS),
            "fit_config": "PARTIAL_VIEW" if args.partial_view else "FitConfig()",
            "seconds_candidates": time.perf_counter() - t0, "task_weights": list(TASK_WEIGHTS), "tasks": {}}
+    raw, cat, truth = {}, {}, {}  # (weight ->) task -> (n_task,) winners' outputs, categories, targets
     for task in TASK_NAMES:
         name, tf = resolve_task_function(task)
         target, source = targets(task, names, tool_ref, data)
@@ -117,9 +144,11 @@ def main() -> None:
         ok = t > 0
         scored = {i: _task_scores(name, tf, c["features"]) for i, c in cands.items()}
         rows = {}
+        truth[task] = t[ok]
         for w in TASK_WEIGHTS:
             s = np.array([winner(cands[i]["fit"], *scored[i], w) for i in use])
             pred = np.asarray([tf.category(x) for x in s[ok]])
+            raw.setdefault(w, {})[task], cat.setdefault(w, {})[task] = s[ok], pred
             rows[str(w)] = {"accuracy": metrics.accuracy(pred, t[ok]),
                             "balanced_accuracy": metrics.balanced_accuracy(pred, t[ok]),
                             "spearman": metrics.spearman(s[ok], t[ok]),
@@ -131,6 +160,12 @@ def main() -> None:
         str(w): {m: float(np.nanmean([np.nan if v is None else v for v in
                                       (out["tasks"][k]["by_task_weight"][str(w)][m] for k in TASK_NAMES)]))
                  for m in ("accuracy", "balanced_accuracy", "spearman")} for w in TASK_WEIGHTS}
+    w0 = DEFAULT_WEIGHTS[1]
+    out["vs_default_task_weight"] = {
+        "default": w0, "note": "mean over tasks of (this weight - the default), paired bootstrap over the tools",
+        "by_task_weight": {str(w): {"spearman": paired_bootstrap(metrics.spearman, raw[w0], raw[w], truth, args.draws),
+                                    "accuracy": paired_bootstrap(metrics.accuracy, cat[w0], cat[w], truth, args.draws)}
+                           for w in TASK_WEIGHTS if w != w0}}
     emit(out, args.out)
 
 

@@ -4,9 +4,13 @@ __all__ = ["DEFAULT_WEIGHTS"]
 
 #: ``(w_fit, w_task)`` of the vote. The paper used (1, 1). Chosen on ToolWeb only
 #: (``benchmarks/vote_weights.py``: the 113 ToolWeb meshes projected, every candidate
-#: kept): with the task weight halved, accuracy with the shipped thresholds rose on
-#: every task (mean over the five 0.46 -> 0.53) and the mean Spearman correlation with
-#: the targets from 0.28 to 0.32, the highest of the weights tried (0 to 2).
-#: An argmax over thousands of candidates favours the few whose task output is
-#: extrapolated upwards; a lower task weight asks more of the fit.
-DEFAULT_WEIGHTS = (1.0, 0.5)
+#: kept, the vote replayed per task weight). An argmax over thousands of candidates
+#: favours the few whose task output is extrapolated upwards, so the higher the task
+#: weight, the more the winners' categories are inflated above the thresholds (which are
+#: calibrated on each tool's best reference p-tool). Measured 2026-12-16, mean over the
+#: five tasks, paired bootstrap over the tools: task weight 0.25 against 0.5 (the default
+#: until then), accuracy +0.032 (95% interval 0.011 to 0.054), higher or equal on every
+#: task, Spearman with the targets +0.006 (-0.034 to 0.044); against 1, accuracy +0.087.
+#: Weight 0.1 scored a little higher still on accuracy but lowered the rolling and
+#: cutting Spearman correlations by 0.08 and 0.06; weight 0 (fit only) ranks worse.
+DEFAULT_WEIGHTS = (1.0, 0.25)

@@ -21,6 +21,9 @@ import numpy as np
 import optax
 
 import ptool_jax as pt
+from ptool_jax._sampling import _sample_points
+
+from ._candidates import SCORE_GRID
 
 __all__ = ["GradientConfig", "RefinedCandidates", "union_fit", "refine"]
 
@@ -53,16 +56,27 @@ def union_fit(grasp: pt.Superquadric, action: pt.Superquadric, points: jax.Array
               key: jax.Array, n_samples: int = 256) -> jax.Array:
     """``D(P, S_g u S_a) + D(S_g u S_a, P)`` in m, differentiable in both SQs' parameters.
 
-    The same score as :func:`project._candidates.pair_fit_scores` (equal samples per part).
+    The same score as :func:`project._candidates.pair_fit_scores` (equal samples per part,
+    the same resampling grid). The nearest neighbours are found without gradients (one
+    matrix product, float32, on coordinates centred on the cloud) and only the matched
+    pairs' distances are differentiated: the gradient of a minimum is the gradient at
+    its argmin, so values and gradients are those of the full distance matrix (up to
+    float32 ties). Measured on 2 cores (1000 points, 512 samples, 8 candidates): value and
+    gradient 4.6x faster than autodiff through the full matrix with the default sampling
+    grid; one refinement (40 steps) 4.9x faster.
     """
     kg, ka = jax.random.split(key)
-    Sg = pt.sample_surface(grasp, kg, n_samples).points
-    Sa = pt.sample_surface(action, ka, n_samples).points
-    S = jnp.concatenate([Sg, Sa])
-    d2 = jnp.sum((points[:, None, :] - S[None, :, :]) ** 2, axis=-1)
+    S = jnp.concatenate([_sample_points(grasp, kg, n_samples, SCORE_GRID, None),
+                         _sample_points(action, ka, n_samples, SCORE_GRID, None)])
+    centre = jnp.sum(points * mask[:, None], 0) / jnp.sum(mask)
+    Pc = jax.lax.stop_gradient(points - centre).astype(jnp.float32)
+    Sc = jax.lax.stop_gradient(S - centre).astype(jnp.float32)
+    d2 = jnp.sum(Pc * Pc, 1)[:, None] + jnp.sum(Sc * Sc, 1)[None, :] - 2.0 * Pc @ Sc.T
+    j = jnp.argmin(d2, axis=1)  # each point's nearest sample
+    i = jnp.argmin(jnp.where(mask[:, None] > 0, d2, jnp.inf), axis=0)  # each sample's nearest real point
     w = mask / jnp.sum(mask)
-    d_p = jnp.sqrt(jnp.min(d2, axis=1) + 1e-12)
-    d_s = jnp.sqrt(jnp.min(jnp.where(mask[:, None] > 0, d2, 1e6), axis=0) + 1e-12)
+    d_p = jnp.sqrt(jnp.sum((points - S[j]) ** 2, axis=1) + 1e-12)
+    d_s = jnp.sqrt(jnp.sum((S - points[i]) ** 2, axis=1) + 1e-12)
     return jnp.sum(w * d_p) + jnp.mean(d_s)
 
 

@@ -98,12 +98,18 @@ _PREDICT_BLOCK = 4096
 
 
 def _padded(fn, features: np.ndarray) -> np.ndarray:
-    """``fn`` on ``(K, 31)`` features padded to a multiple of a block, so one compilation
-    serves every cloud's candidate count."""
+    """``fn`` on ``(K, 31)`` features in blocks of :data:`_PREDICT_BLOCK` rows (the last one
+    padded), so one compilation serves every cloud's candidate count (padding to a multiple
+    of the block instead compiled once per multiple)."""
     K = len(features)
-    Kp = -(-K // _PREDICT_BLOCK) * _PREDICT_BLOCK
-    F = np.concatenate([features, np.broadcast_to(features[:1], (Kp - K, features.shape[1]))])
-    return np.asarray(fn(jnp.asarray(F)), np.float64)[:K]
+    out = []
+    for s in range(0, K, _PREDICT_BLOCK):
+        blk = features[s:s + _PREDICT_BLOCK]
+        pad = _PREDICT_BLOCK - len(blk)
+        if pad:
+            blk = np.concatenate([blk, np.broadcast_to(blk[:1], (pad, features.shape[1]))])
+        out.append(np.asarray(fn(jnp.asarray(blk)), np.float64)[:_PREDICT_BLOCK - pad])
+    return np.concatenate(out) if out else np.zeros(0)
 
 
 #: Candidates may lie this fraction of the training range outside the task function's
@@ -318,7 +324,7 @@ def project(cloud, task: str | TaskFunctionLike, mass: float, n_seeds: int = 20,
         task-function object (``predict``, ``category``).
       mass: the tool's mass in kg (> 0).
       n_seeds, n_radii: seeds and sphere radii per seed (20 x 10 = 200 seeded clouds).
-      weights: ``(w_fit, w_task)`` of the vote (default :data:`DEFAULT_WEIGHTS`, (1, 0.5);
+      weights: ``(w_fit, w_task)`` of the vote (default :data:`DEFAULT_WEIGHTS`, (1, 0.25);
         the paper's is (1, 1)); ``(1, 0)`` is the "only fitting" ablation.
       mode: ``"random"`` (the paper) or ``"gradient"`` (refine the best candidates by
         gradient ascent on the vote, :mod:`project._gradient`).

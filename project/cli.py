@@ -162,7 +162,7 @@ def _common(p: argparse.ArgumentParser, default_task: str | None) -> None:
     p.add_argument("--mode", choices=("random", "gradient"), default="random",
                    help="random seeding (the paper; default) or gradient-guided refinement of the best candidates")
     p.add_argument("--weights", type=_weights, default=DEFAULT_WEIGHTS, metavar="FIT,TASK",
-                   help="vote weights of fit and task scores (default 1,0.5, chosen on ToolWeb; the paper's 1,1; "
+                   help="vote weights of fit and task scores (default 1,0.25, chosen on ToolWeb; the paper's 1,1; "
                         "1,0 = only fitting)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--partial-view", action="store_true", help=_PARTIAL_HELP)
@@ -203,7 +203,7 @@ def add_project_parsers(sub, fmt) -> None:
     e.add_argument("--seeds", type=int, default=20, help="seeds per tool (default 20)")
     e.add_argument("--mode", choices=("random", "gradient"), default="random")
     e.add_argument("--weights", type=_weights, default=DEFAULT_WEIGHTS, metavar="FIT,TASK",
-                   help="vote weights (default 1,0.5)")
+                   help="vote weights (default 1,0.25)")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--partial-view", action="store_true", help=_PARTIAL_HELP)
     e.add_argument("--out", default="ptool_evaluation", metavar="DIR", help="output folder")

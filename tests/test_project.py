@@ -84,6 +84,39 @@ def test_union_fit_prefers_the_pair_that_explains_the_tool():
     assert u == pytest.approx(s[0], rel=0.25)
 
 
+def test_union_fit_value_and_gradient_equal_the_full_distance_matrix():
+    """union_fit differentiates only each point's (sample's) nearest match: its value and
+    gradient must equal autodiff through the whole distance matrix on the same samples."""
+    from ptool_jax._sampling import _sample_points
+
+    pts, _ = _cloud(n=300)
+    pts = pts + np.array([0.4, -0.2, 0.9])  # away from the origin, as a scan would be
+    P = jnp.asarray(pts)
+    mask = jnp.asarray((np.arange(len(pts)) % 7 != 0).astype(float))  # some padded rows
+    key = jax.random.key(3)
+    g0, a0 = (sq.replace(centre=sq.centre + jnp.array([0.4, -0.2, 0.9])) for sq in (HANDLE, HEAD))
+
+    def brute(g, a):
+        kg, ka = jax.random.split(key)
+        S = jnp.concatenate([_sample_points(g, kg, 256, C.SCORE_GRID, None),
+                             _sample_points(a, ka, 256, C.SCORE_GRID, None)])
+        d2 = jnp.sum((P[:, None, :] - S[None]) ** 2, -1)
+        d_p = jnp.sqrt(jnp.min(d2, 1) + 1e-12)
+        d_s = jnp.sqrt(jnp.min(jnp.where(mask[:, None] > 0, d2, 1e6), 0) + 1e-12)
+        return jnp.sum(mask * d_p) / jnp.sum(mask) + jnp.mean(d_s)
+
+    def as_fn(f):  # of the continuous parameters (scale, shape, centre) of both parts
+        return lambda x: f(g0.replace(scale=x[0:3], shape=x[3:5], centre=x[5:8]),
+                           a0.replace(scale=x[8:11], shape=x[11:13], centre=x[13:16]))
+
+    x = jnp.concatenate([g0.scale, g0.shape, g0.centre, a0.scale * 1.1, a0.shape, a0.centre + 0.003])
+    ours = as_fn(lambda g, a: project.union_fit(g, a, P, mask, key))
+    ref = as_fn(brute)
+    assert float(ours(x)) == pytest.approx(float(ref(x)), rel=1e-6)
+    np.testing.assert_allclose(np.asarray(jax.grad(ours)(x)), np.asarray(jax.grad(ref)(x)), rtol=1e-5, atol=1e-8)
+    assert float(jnp.linalg.norm(jax.grad(ours)(x))) > 0.1  # the moved head gives a real gradient
+
+
 def test_project_finds_handle_and_head(hammer, result):
     pts, seg = hammer
     r = result
