@@ -29,7 +29,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _baseline import emit, log  # noqa: E402
 from sims_calibration import targets  # noqa: E402
-from vote_weights import paired_bootstrap, toolweb_candidates, winner  # noqa: E402
+from vote_weights import paired_bootstrap, replay, toolweb_candidates  # noqa: E402
 
 from project import DEFAULT_WEIGHTS, TASK_NAMES, resolve_task_function  # noqa: E402
 from project import _metrics as metrics  # noqa: E402
@@ -66,9 +66,8 @@ def main() -> None:
         for n, (_, _, _, _, cands) in runs.items():
             scored = {i: _task_scores(name, tf, c["features"]) for i, c in cands.items()}
             for w in TASK_WEIGHTS:
-                v = np.array([winner(cands[i]["fit"], *scored[i], w) for i in use])[ok]
-                raw.setdefault((n, w), {})[task] = v
-                cat.setdefault((n, w), {})[task] = np.array([tf.category(x) for x in v])
+                v, c = (x[ok] for x in replay(cands, scored, use, w, tf))
+                raw.setdefault((n, w), {})[task], cat.setdefault((n, w), {})[task] = v, c
                 rows.setdefault(str(n), {})[str(w)] = {"accuracy": metrics.accuracy(cat[(n, w)][task], truth[task]),
                                                        "spearman": metrics.spearman(v, truth[task])}
         out["tasks"][task] = {"target": source, "n_tools": int(ok.sum()), "by_seeds": rows}

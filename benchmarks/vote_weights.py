@@ -98,6 +98,13 @@ def winner(fit: np.ndarray, raw: np.ndarray, inside: np.ndarray, w_task: float) 
     return float(raw[winner_index(fit, raw, inside, w_task)])
 
 
+def replay(cands: dict, scored: dict, use: list[int], w_task: float, tf) -> tuple[np.ndarray, np.ndarray]:
+    """``(raw (n,), category (n,))`` of the vote's winner of each tool in ``use`` at task
+    weight ``w_task`` (fit 1), from its candidates and their :func:`_task_scores` ``scored``."""
+    raw = np.array([winner(cands[i]["fit"], *scored[i], w_task) for i in use])
+    return raw, np.asarray([tf.category(x) for x in raw])
+
+
 def paired_bootstrap(metric, a: dict, b: dict, truth: dict, n_draws: int, seed: int = 0) -> dict:
     """Mean over tasks of ``metric(b) - metric(a)`` with a 95% interval.
 
@@ -146,12 +153,11 @@ def main() -> None:
         rows = {}
         truth[task] = t[ok]
         for w in TASK_WEIGHTS:
-            s = np.array([winner(cands[i]["fit"], *scored[i], w) for i in use])
-            pred = np.asarray([tf.category(x) for x in s[ok]])
-            raw.setdefault(w, {})[task], cat.setdefault(w, {})[task] = s[ok], pred
+            s, pred = (x[ok] for x in replay(cands, scored, use, w, tf))
+            raw.setdefault(w, {})[task], cat.setdefault(w, {})[task] = s, pred
             rows[str(w)] = {"accuracy": metrics.accuracy(pred, t[ok]),
                             "balanced_accuracy": metrics.balanced_accuracy(pred, t[ok]),
-                            "spearman": metrics.spearman(s[ok], t[ok]),
+                            "spearman": metrics.spearman(s, t[ok]),
                             "predicted_counts": [int(np.sum(pred == c)) for c in range(1, 5)]}
         out["tasks"][task] = {"target": source, "n_tools": int(ok.sum()),
                               "target_counts": [int(np.sum(t[ok] == c)) for c in range(1, 5)],

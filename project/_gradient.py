@@ -21,6 +21,7 @@ import numpy as np
 import optax
 
 import ptool_jax as pt
+from ptool_jax._fit import _pairwise_sq
 from ptool_jax._sampling import _sample_points
 
 from ._candidates import SCORE_GRID
@@ -69,9 +70,8 @@ def union_fit(grasp: pt.Superquadric, action: pt.Superquadric, points: jax.Array
     S = jnp.concatenate([_sample_points(grasp, kg, n_samples, SCORE_GRID, None),
                          _sample_points(action, ka, n_samples, SCORE_GRID, None)])
     centre = jnp.sum(points * mask[:, None], 0) / jnp.sum(mask)
-    Pc = jax.lax.stop_gradient(points - centre).astype(jnp.float32)
-    Sc = jax.lax.stop_gradient(S - centre).astype(jnp.float32)
-    d2 = jnp.sum(Pc * Pc, 1)[:, None] + jnp.sum(Sc * Sc, 1)[None, :] - 2.0 * Pc @ Sc.T
+    d2 = _pairwise_sq(jax.lax.stop_gradient(points - centre).astype(jnp.float32),
+                      jax.lax.stop_gradient(S - centre).astype(jnp.float32))
     j = jnp.argmin(d2, axis=1)  # each point's nearest sample
     i = jnp.argmin(jnp.where(mask[:, None] > 0, d2, jnp.inf), axis=0)  # each sample's nearest real point
     w = mask / jnp.sum(mask)
