@@ -3,10 +3,12 @@
 Per registered task whose module exists: tool-rollouts/s of MJX at batch 16, 64, 256
 (compile time reported apart: the first call at each batch size minus a second, timed
 call) and of MuJoCo C ``rollout`` on the same models, with the ratio C/MJX; then the
-time to label 1000 ToolWeb reference p-tools (3 runs each) with the default engine.
+time to label 1000 ToolWeb reference p-tools (3 runs each) with the default engine, and
+the goal of the issue (five tasks, 5000 p-tools each, under 3 hours) extrapolated from it.
 
     .venv/bin/python benchmarks/sims_speed.py            # full (tens of minutes)
     .venv/bin/python benchmarks/sims_speed.py --quick    # batch 4, 30 p-tools: a smoke check
+    .venv/bin/python benchmarks/sims_speed.py --max-steps 100 --mjx-budget 300 --label 500  # about an hour
 """
 
 from __future__ import annotations
@@ -47,32 +49,52 @@ def _models(task: str, V: np.ndarray):
     return mod, ms, np.stack([mod.controls(m) for m in ms])
 
 
-def bench_task(task: str, batches: list[int], max_steps: int | None = None) -> dict:
-    """Side-by-side rates; with ``max_steps`` both engines run only the first ``max_steps``
-    steps of the schedule and rollouts/s are full-rollout equivalents (steps/s / N_STEPS)."""
+def _timed_steps(mod, max_steps: int | None) -> int:
+    """Steps to time: the whole schedule, or the first ``max_steps`` rounded up to whole
+    records (the same at every batch size: per-call costs such as batching the models
+    would otherwise weigh more at larger batches)."""
+    if not max_steps:
+        return mod.N_STEPS
+    return min(mod.N_STEPS, -(-max_steps // mod.RECORD_EVERY) * mod.RECORD_EVERY)
+
+
+def bench_task(task: str, batches: list[int], max_steps: int | None = None, mjx_budget_s: float = 600.0,
+               mjx: bool = True) -> dict:
+    """Side-by-side rates; with ``max_steps`` both engines run only the first steps of the
+    schedule (:func:`_timed_steps`) and rollouts/s are full-rollout equivalents
+    (steps/s / N_STEPS). MJX runs twice per batch size (compile = first minus second
+    call); a batch size whose two MJX calls would take longer than ``mjx_budget_s`` at the
+    previous batch size's rate is skipped for MJX and the estimate recorded (MuJoCo C
+    still runs); with ``mjx=False`` MJX is not run at all."""
     out = {"batches": {}}
+    mjx_rate = None  # steps/s of the previous batch size
     for b in batches:
         mod, ms, u = _models(task, _tools(b, seed=b))
-        steps = mod.N_STEPS if not max_steps else min(mod.N_STEPS, max_steps)
-        steps -= steps % mod.RECORD_EVERY
+        steps = _timed_steps(mod, max_steps)
         u = u[:, :steps]
+        full = steps / mod.N_STEPS
         t0 = time.perf_counter()
         rollout_mujoco(ms, u, steps, mod.RECORD_EVERY)
         t_c = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        rollout_mjx(ms, u, steps, mod.RECORD_EVERY)
-        t_first = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        rollout_mjx(ms, u, steps, mod.RECORD_EVERY)
-        t_j = time.perf_counter() - t0
-        full = steps / mod.N_STEPS
-        out["batches"][str(b)] = {
-            "mujoco_rollouts_per_s": b * full / t_c, "mjx_rollouts_per_s": b * full / t_j,
-            "mujoco_steps_per_s": b * steps / t_c, "mjx_steps_per_s": b * steps / t_j,
-            "mjx_compile_s": max(t_first - t_j, 0.0), "ratio_mujoco_over_mjx": t_j / t_c,
-        }
+        rec = {"mujoco_rollouts_per_s": b * full / t_c, "mujoco_steps_per_s": b * steps / t_c, "steps_timed": steps}
+        estimate = None if mjx_rate is None else 2 * b * steps / mjx_rate
+        if not mjx:
+            rec["mjx_skipped"] = "not run (--engines)"
+        elif estimate is not None and estimate > mjx_budget_s:
+            rec["mjx_skipped"] = (f"two calls estimated at {estimate:.0f} s from the previous batch size's "
+                                  f"{mjx_rate:.1f} steps/s, over the {mjx_budget_s:.0f} s budget")
+        else:
+            t0 = time.perf_counter()
+            rollout_mjx(ms, u, steps, mod.RECORD_EVERY)
+            t_first = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            rollout_mjx(ms, u, steps, mod.RECORD_EVERY)
+            t_j = time.perf_counter() - t0
+            mjx_rate = b * steps / t_j
+            rec.update({"mjx_rollouts_per_s": b * full / t_j, "mjx_steps_per_s": mjx_rate,
+                        "mjx_compile_s": max(t_first - t_j, 0.0), "ratio_mujoco_over_mjx": t_j / t_c})
+        out["batches"][str(b)] = rec
     out["n_steps"] = mod.N_STEPS
-    out["steps_timed"] = steps
     return out
 
 
@@ -92,6 +114,9 @@ def main() -> None:
     ap.add_argument("--batches", default=None, help="comma-separated MJX batch sizes (default 16,64,256)")
     ap.add_argument("--max-steps", type=int, default=None,
                     help="time only the first N steps of each schedule (rates are full-rollout equivalents)")
+    ap.add_argument("--mjx-budget", type=float, default=600.0,
+                    help="skip MJX at a batch size whose two calls would take longer (s, estimated; default 600)")
+    ap.add_argument("--engines", default="mujoco,mjx", help="engines to time (default both: mujoco,mjx)")
     ap.add_argument("--label", type=int, default=None, help="p-tools for the labelling time (default 1000; 0 = skip)")
     ap.add_argument("--out", default=None, help="also write the JSON here")
     args = ap.parse_args()
@@ -103,16 +128,37 @@ def main() -> None:
     if args.label is not None:
         n_label = args.label
     res = {"machine": {"cpus": os.cpu_count(), "platform": platform.platform()}, "quick": args.quick, "tasks": {}}
+    res["max_steps"] = args.max_steps
     for t in tasks:
-        res["tasks"][t] = {"speed": bench_task(t, batches, args.max_steps)}
+        res["tasks"][t] = {"speed": bench_task(t, batches, args.max_steps, args.mjx_budget, "mjx" in args.engines.split(","))}
         if n_label:
             res["tasks"][t]["label"] = bench_label(t, n_label)
-    res["max_steps"] = args.max_steps
+        if args.out:  # after every task, so a long run that stops keeps what it measured
+            _write(res, args.out)
+    if n_label and len(res["tasks"]) == len(sims_mjx.TASK_NAMES):
+        res["goal"] = labelling_goal({t: v["label"]["seconds_per_1000"] for t, v in res["tasks"].items()})
     text = json.dumps(res, indent=1)
     print(text)
     if args.out:
-        with open(args.out, "w") as fh:
-            fh.write(text + "\n")
+        _write(res, args.out)
+
+
+def _write(res: dict, path: str) -> None:
+    with open(path, "w") as fh:
+        fh.write(json.dumps(res, indent=1) + "\n")
+
+
+#: The issue's goal: all five tasks labelled for 5000 p-tools each (3 runs) in under 3 hours.
+GOAL_PTOOLS, GOAL_HOURS = 5000, 3.0
+
+
+def labelling_goal(seconds_per_1000: dict[str, float]) -> dict:
+    """The time to label ``GOAL_PTOOLS`` p-tools for every task, extrapolated linearly
+    from the measured seconds per 1000, against ``GOAL_HOURS``."""
+    hours = {t: s * GOAL_PTOOLS / 1000 / 3600 for t, s in seconds_per_1000.items()}
+    total = sum(hours.values())
+    return {"ptools_per_task": GOAL_PTOOLS, "hours_per_task": hours, "hours_total": total,
+            "goal_hours": GOAL_HOURS, "met": total < GOAL_HOURS}
 
 
 if __name__ == "__main__":

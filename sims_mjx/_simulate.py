@@ -25,11 +25,10 @@ from .tasks import TASK_NAMES, get_task
 __all__ = ["SimResult", "simulate", "DEFAULT_ENGINE", "perturbations", "categorize", "validate_ptools",
            "PERTURB_POS_M", "PERTURB_ROT_RAD"]
 
-#: Default engine on a CPU-only machine. Measured here (2 shared cores, hammering_nail,
-#: 1200 steps, 16-primitive tools): MuJoCo C ``rollout`` 4 tools in 0.03-0.1 s
-#: (~50-150k steps/s) vs MJX 0.5-1.2 s per call after a 40-55 s compile (~5-10k
-#: steps/s): C is ~10-30x faster, matching TASKS.md's measurements.
-#: ``benchmarks/sims_speed.py`` gives the side-by-side numbers.
+#: Default engine on a CPU-only machine: MuJoCo C ``rollout``, which on the 2-core CPU
+#: ran 31-44x (hammering) to ~1400x (rolling) more tool-rollouts per second than MJX
+#: (``benchmarks/sims_speed.py``, ``benchmarks/results/sims_speed.json``; the contact-heavy
+#: scenes widen TASKS.md's 8-60x).
 DEFAULT_ENGINE = "mujoco"
 PERTURB_POS_M = 0.002  # m, per axis
 PERTURB_ROT_RAD = float(np.deg2rad(1.0))  # rad, per angle

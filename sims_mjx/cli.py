@@ -4,7 +4,8 @@
 [--runs 3] [--seed 0] [--out CSV] [--png OUT]``. ``FILE`` is ``.npy`` or headerless
 ``.csv``, one 25-number p-tool per row. The output CSV has one row per p-tool, in input
 order: ``index,output,run_1,...,run_R,failed,category``. The CLI only parses, calls and
-prints; bad input raises ``SystemExit`` with a clear message.
+prints; bad input raises ``ValueError`` with a clear message, which ``ptool`` prints as one
+``ptool: error: ...`` line with exit code 2, like every other command.
 """
 
 from __future__ import annotations
@@ -39,26 +40,21 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def load_ptools_file(path: str) -> np.ndarray:
-    """``(K, 25)`` p-tools from ``.npy`` or headerless ``.csv``; ``SystemExit`` with a message otherwise."""
+    """``(K, 25)`` p-tools from ``.npy`` or headerless ``.csv``; ``ValueError`` saying what is wrong otherwise."""
     if not os.path.exists(path):
-        raise SystemExit(f"ptool simulate: no such file: {path}")
+        raise ValueError(f"no such file: {path}")
     ext = os.path.splitext(path)[1].lower()
+    if ext not in (".npy", ".csv"):
+        raise ValueError(f"--ptools must be .npy or .csv, got {path}")
     try:
-        if ext == ".npy":
-            v = np.load(path)
-        elif ext == ".csv":
-            v = np.loadtxt(path, delimiter=",", ndmin=2)
-        else:
-            raise SystemExit(f"ptool simulate: --ptools must be .npy or .csv, got {path}")
-    except SystemExit:
-        raise
+        v = np.load(path) if ext == ".npy" else np.loadtxt(path, delimiter=",", ndmin=2)
     except Exception as e:
-        raise SystemExit(f"ptool simulate: cannot read {path}: {e}")
+        raise ValueError(f"cannot read {path}: {e}") from e
     v = np.asarray(v, float)
     if v.ndim == 1 and v.size == 25:
         v = v[None]
     if v.ndim != 2 or v.shape[1] != 25:
-        raise SystemExit(f"ptool simulate: {path} must hold one 25-number p-tool per row, got shape {v.shape}")
+        raise ValueError(f"{path} must hold one 25-number p-tool per row, got shape {v.shape}")
     return v
 
 
@@ -159,23 +155,20 @@ def run_simulate(args: argparse.Namespace) -> int:
     from ._simulate import simulate
 
     if args.runs < 1:
-        raise SystemExit("ptool simulate: --runs must be at least 1")
+        raise ValueError("--runs must be at least 1")
     if args.ptools:
         if args.mass is not None:
-            raise SystemExit("ptool simulate: --mass goes with --mesh (a p-tool file holds its masses)")
+            raise ValueError("--mass goes with --mesh (a p-tool file holds its masses)")
         v = load_ptools_file(args.ptools)
     else:
         if args.mass is None or not args.mass > 0:
-            raise SystemExit("ptool simulate: --mesh needs --mass KG (positive, the tool's mass)")
+            raise ValueError("--mesh needs --mass KG (positive, the tool's mass)")
         if not os.path.exists(args.mesh):
-            raise SystemExit(f"ptool simulate: no such mesh: {args.mesh}")
+            raise ValueError(f"no such mesh: {args.mesh}")
         import ptool_jax as pt
 
         v = np.asarray(pt.extract_ptools(args.mesh, args.mass).vectors)
-    try:
-        res = simulate(v, args.task, engine=args.engine, runs=args.runs, seed=args.seed, progress=True)
-    except ValueError as e:
-        raise SystemExit(f"ptool simulate: {e}")
+    res = simulate(v, args.task, engine=args.engine, runs=args.runs, seed=args.seed, progress=True)
     print(_summary(res, args.runs))
     if args.out:
         _write_csv(args.out, res, args.runs)
