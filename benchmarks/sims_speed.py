@@ -79,7 +79,7 @@ def bench_task(task: str, batches: list[int], max_steps: int | None = None, mjx_
         rec = {"mujoco_rollouts_per_s": b * full / t_c, "mujoco_steps_per_s": b * steps / t_c, "steps_timed": steps}
         estimate = None if mjx_rate is None else 2 * b * steps / mjx_rate
         if not mjx:
-            rec["mjx_skipped"] = "not run (--engines)"
+            rec["mjx_skipped"] = "not run (--no-mjx)"
         elif estimate is not None and estimate > mjx_budget_s:
             rec["mjx_skipped"] = (f"two calls estimated at {estimate:.0f} s from the previous batch size's "
                                   f"{mjx_rate:.1f} steps/s, over the {mjx_budget_s:.0f} s budget")
@@ -116,7 +116,7 @@ def main() -> None:
                     help="time only the first N steps of each schedule (rates are full-rollout equivalents)")
     ap.add_argument("--mjx-budget", type=float, default=600.0,
                     help="skip MJX at a batch size whose two calls would take longer (s, estimated; default 600)")
-    ap.add_argument("--engines", default="mujoco,mjx", help="engines to time (default both: mujoco,mjx)")
+    ap.add_argument("--no-mjx", action="store_true", help="time MuJoCo C only (for scenes where MJX takes hours)")
     ap.add_argument("--label", type=int, default=None, help="p-tools for the labelling time (default 1000; 0 = skip)")
     ap.add_argument("--out", default=None, help="also write the JSON here")
     args = ap.parse_args()
@@ -130,7 +130,7 @@ def main() -> None:
     res = {"machine": {"cpus": os.cpu_count(), "platform": platform.platform()}, "quick": args.quick, "tasks": {}}
     res["max_steps"] = args.max_steps
     for t in tasks:
-        res["tasks"][t] = {"speed": bench_task(t, batches, args.max_steps, args.mjx_budget, "mjx" in args.engines.split(","))}
+        res["tasks"][t] = {"speed": bench_task(t, batches, args.max_steps, args.mjx_budget, not args.no_mjx)}
         if n_label:
             res["tasks"][t]["label"] = bench_label(t, n_label)
         if args.out:  # after every task, so a long run that stops keeps what it measured
