@@ -29,3 +29,14 @@ def run_cli(argv) -> tuple[int, str, str]:
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         rc = main([str(a) for a in argv])
     return rc, out.getvalue(), err.getvalue()
+
+
+def assert_one_line_error(rc: int, err: str, *must_contain: str) -> None:
+    """A command's bad-input contract: exit code 2 and one ``ptool: error:`` line naming ``must_contain``."""
+    assert rc == 2
+    assert "Traceback" not in err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1, err
+    assert lines[0].startswith("ptool: error: "), err
+    for s in must_contain:
+        assert s in lines[0], (s, err)

@@ -17,6 +17,7 @@ import pytest
 from ptool_jax import SUBFITS, find_data_dir
 from ptool_jax.cli import EXAMPLE_PARTS, example_tool_cloud, main
 
+from conftest import assert_one_line_error as _assert_one_line_error
 from conftest import run_cli as _run
 
 FIT_KEYS = {"file", "segment", "kind", "sq_kind", "scale", "shape", "euler_zyz", "centre", "taper", "bend",
@@ -45,16 +46,6 @@ def _ellipsoid(n: int = 2000, half=(0.02, 0.03, 0.06), seed: int = 0) -> np.ndar
     d = np.random.default_rng(seed).normal(size=(n, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     return d * np.asarray(half)
-
-
-def _assert_one_line_error(rc: int, err: str, *must_contain: str) -> None:
-    assert rc == 2
-    assert "Traceback" not in err
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1, err
-    assert lines[0].startswith("ptool: error: "), err
-    for s in must_contain:
-        assert s in lines[0], (s, err)
 
 
 # ----------------------------------------------------------------------------- fit --example

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import assert_one_line_error, run_cli
 
 from sims_mjx import EXAMPLE_TOOLS, simulate
 
@@ -88,7 +88,5 @@ def test_simulate_bad_input_is_one_error_line(vectors, tmp_path, case, text):
         bad[1, 3] = np.nan
         np.savetxt(src, bad, delimiter=",")
     rc, stdout, err = run_cli(["simulate", "--task", "hammering_nail", *args])
-    assert rc == 2, err
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith("ptool: error: ") and text in lines[0], err
+    assert_one_line_error(rc, err, text)
     assert stdout == ""
