@@ -97,6 +97,11 @@ class FitConfig(NamedTuple):
       side). The reported ``fit_score`` is ``D(P,S) + D(S,P)`` either way.
     subfits: which of :data:`SUBFITS` to run and choose from (the others are skipped
       and reported with score inf); the plain fit always runs, as the others start from it.
+    similarity: the plain fit's fine stage also starts from the chosen coarse start's
+      "similar" SQ of the other basin (:func:`_e2_dual`: cross-section exponent ``e2 -> 2 - e2``,
+      turned 45 degrees about z; EMS's similarity candidates, Liu et al. 2022) and keeps the
+      one with the lower mean squared residual. Twice the plain fine stage's work; on in
+      :data:`PARTIAL_VIEW`, off by default (projection's fits are unchanged).
     dtype: solver precision of the host wrappers. float32 measured as accurate as
       float64 on the synthetic benchmark (clouds are centred and scaled to unit size
       first) and 2-2.5x faster; :func:`fit_points` itself runs in its input's dtype.
@@ -115,6 +120,7 @@ class FitConfig(NamedTuple):
     subfits: tuple[str, ...] = SUBFITS
     dtype: str = "float32"
     select: str = "symmetric"
+    similarity: bool = False
 
     def check(self) -> "FitConfig":
         """``self``, or a ValueError naming the bad field (a typo must not silently
@@ -134,8 +140,9 @@ class FitConfig(NamedTuple):
 #: the sub-fit chosen by ``D(P,S)`` alone. On the synthetic partial views of
 #: ``benchmarks/fit_accuracy.py`` (the 60% of points nearest a random surface point)
 #: this raised the success rate from the defaults' 0.08 to 0.88 on plain shapes, 0.04 to
-#: 0.68 on tapered and 0.00 to 0.40 on bent ones.
-PARTIAL_VIEW = FitConfig(cost="radial", extent="radius", select="points")
+#: 0.68 on tapered and 0.00 to 0.40 on bent ones; the similarity start (``similarity=True``,
+#: 2026-12-17) then 0.88 to 0.94 on plain partial views and 0.96 to 1.00 with 20% outliers.
+PARTIAL_VIEW = FitConfig(cost="radial", extent="radius", select="points", similarity=True)
 
 
 class FitResult(NamedTuple):
@@ -448,6 +455,24 @@ def _bend_init(x: jax.Array, R0: jax.Array, q: jax.Array, w: jax.Array) -> tuple
     return _limit_bending(x), R @ Rz
 
 
+def _e2_dual(x: jax.Array, R0: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """A start in the other basin of a cross-section's shape (EMS's "similarity candidate").
+
+    A superellipse with exponent ``e2`` and half-axis ``a`` reaches ``a 2^((1 - e2)/2)`` along
+    its diagonals; turned 45 degrees about z, the one with exponent ``2 - e2`` and that
+    half-axis is close to it (a square and a diamond), but LM cannot get from one to the
+    other: ``e2`` would have to pass 1 (a circle) while the frame turns. The start has
+    ``a1 = a2`` (their mean, scaled so); applied twice it gives back the same cross-section
+    (turned 90 degrees) when ``a1 = a2``.
+    """
+    R = R0 @ rotvec_to_matrix(x[_W])
+    a, e = jnp.exp(x[_LOGA]), x[_E]
+    s = 2.0 ** (0.5 * (1.0 - e[1]))
+    la = jnp.log(0.5 * (a[0] + a[1]) * s)
+    x = x.at[_LOGA].set(x[_LOGA].at[0].set(la).at[1].set(la)).at[_E].set(e.at[1].set(2.0 - e[1])).at[_W].set(0.0)
+    return x, R @ rot_z(jnp.asarray(np.pi / 4, x.dtype))
+
+
 def _axis_on_z(x: jax.Array, R0: jax.Array, k: jax.Array) -> tuple[jax.Array, jax.Array]:
     """The same SQ with its local axes relabelled (cyclically) so that its axis ``k`` is z."""
     R = R0 @ rotvec_to_matrix(x[_W])
@@ -541,11 +566,24 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
     i_ell = jnp.argmin(coarse_score(x_ell, R_ell, SUPERELLIPSOID))
     Re = R_ell[i_ell]
     # fine stage: robust LM on more points; tapered and bent continue from the plain fit
-    xe, _ = run(x_ell[i_ell], Re, _FREE["plain"], plain, m, config.n_stages, 0)
+    if config.similarity:
+        # also from the best start's e2 dual; the lower mean squared residual wins (untrimmed:
+        # a trimmed one preferred a wrong shape that fits 70% of a clean cloud, measured)
+        x2, R2 = jax.tree.map(lambda u, v: jnp.stack([u, v]), (x_ell[i_ell], Re), _e2_dual(x_ell[i_ell], Re))
+        xes, _ = jax.vmap(lambda x0, R0: run(x0, R0, _FREE["plain"], plain, m, config.n_stages, 0))(x2, R2)
+        ces = jax.vmap(lambda x, R: _trimmed_cost(plain(x, R, q_lm), w_lm, keep=1.0))(xes, R2)
+        xe, Re = xes[jnp.argmin(ces)], R2[jnp.argmin(ces)]
+        # the bent sub-fit starts from the usual plain fit: from the chosen one, bent shapes
+        # were recovered less often (clean 1.00 -> 0.94, measured); the tapered one from the
+        # chosen one (from the usual one, plain partial views lost 0.94 -> 0.90)
+        xf, Rf = xes[0], R2[0]
+    else:
+        xe, _ = run(x_ell[i_ell], Re, _FREE["plain"], plain, m, config.n_stages, 0)
+        xf, Rf = xe, Re
     rs = config.n_refine_stages
     # deformations act along the local z axis: bending starts from the plain fit turned so
     # that its longest axis is z
-    xl, Rl = _longest_axis_on_z(xe, Re)
+    xl, Rl = _longest_axis_on_z(xf, Rf)
     xt = xb = xe
     Rt = Rb = Re
     if use["tapered"]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -187,3 +188,21 @@ def test_partial_view_preset_recovers_whole_shapes_from_one_side():
 def test_bad_fit_config_is_a_clear_error(field, value):
     with pytest.raises(ValueError, match=field):
         pt.fit_superquadrics([np.random.default_rng(0).normal(size=(100, 3))], 0, pt.FitConfig(**{field: value}))
+
+
+@pytest.mark.parametrize("e2", [0.1, 0.3, 1.7])
+def test_e2_dual_start_is_the_similar_shape_of_the_other_basin(e2):
+    """The similarity start of FitConfig.similarity: e2 -> 2 - e2 turned 45 degrees about z
+    is nearly the same surface (a square and a diamond), unlike the unturned 2 - e2; twice
+    it is the same SQ (turned 90 degrees, a1 = a2)."""
+    from ptool_jax._fit import _e2_dual, _to_sq
+
+    eye, zero, one = jnp.eye(3), jnp.zeros(3), jnp.asarray(1.0)
+    x = jnp.zeros(14).at[0:3].set(jnp.log(jnp.array([0.5, 0.5, 1.0]))).at[3:5].set(jnp.array([0.8, e2]))
+    sq = _to_sq(x, eye, 0, eye, zero, one)
+    xd, Rd = _e2_dual(x, eye)
+    dual = _to_sq(xd, Rd, 0, eye, zero, one)
+    assert float(dual.shape[1]) == pytest.approx(2.0 - e2)
+    unturned = _to_sq(x.at[4].set(2.0 - e2), eye, 0, eye, zero, one)
+    assert surface_chamfer(sq, dual) < 0.02 < 0.15 < surface_chamfer(sq, unturned)
+    assert surface_chamfer(sq, _to_sq(*_e2_dual(xd, Rd), 0, eye, zero, one)) < 5e-4
