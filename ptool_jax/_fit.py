@@ -528,7 +528,7 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
     q_lm, w_lm = q[order[:m]], inl[order[:m]]
     lo, hi = _bounds(dtype)
 
-    def run(x0, R0, free, resid, n_pts, n_stages, robust_from):
+    def run(x0, R0, free, resid, n_pts, n_stages, robust_from, keep=0.7):
         kind = SUPERPARABOLOID if resid is _paraboloid_residuals else SUPERELLIPSOID
         qq, ww = q_lm[:n_pts], w_lm[:n_pts]
         st = lm_minimise(
@@ -536,7 +536,7 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
             n_stages=n_stages, n_inner=config.n_inner, robust=config.robust, robust_from=robust_from,
             project=lambda x: _limit_extent(x, R0, qq, ww, kind, config.extent),
         )
-        return st.x, _trimmed_cost(resid(st.x, R0, q_lm[:n_pts]), w_lm[:n_pts])
+        return st.x, _trimmed_cost(resid(st.x, R0, qq), ww, keep)
 
     def coarse_score(xs, Rs, kind):
         """The selection score (``config.select``: D(P,S) + D(S,P), or D(P,S) alone) of each
@@ -570,9 +570,10 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
         # also from the best start's e2 dual; the lower mean squared residual wins (untrimmed:
         # a trimmed one preferred a wrong shape that fits 70% of a clean cloud, measured)
         x2, R2 = jax.tree.map(lambda u, v: jnp.stack([u, v]), (x_ell[i_ell], Re), _e2_dual(x_ell[i_ell], Re))
-        xes, _ = jax.vmap(lambda x0, R0: run(x0, R0, _FREE["plain"], plain, m, config.n_stages, 0))(x2, R2)
-        ces = jax.vmap(lambda x, R: _trimmed_cost(plain(x, R, q_lm), w_lm, keep=1.0))(xes, R2)
-        xe, Re = xes[jnp.argmin(ces)], R2[jnp.argmin(ces)]
+        xes, ces = jax.vmap(lambda x0, R0: run(x0, R0, _FREE["plain"], plain, m, config.n_stages, 0, keep=1.0))(
+            x2, R2)
+        j = jnp.argmin(ces)
+        xe, Re = xes[j], R2[j]
         # the bent sub-fit starts from the usual plain fit: from the chosen one, bent shapes
         # were recovered less often (clean 1.00 -> 0.94, measured); the tapered one from the
         # chosen one (from the usual one, plain partial views lost 0.94 -> 0.90)
