@@ -12,7 +12,9 @@ the state every ``record_every`` steps (row 0 = the initial state, so
   model, the leaves that differ between tools stacked (geometry, inertia, ...), one
   ``jax.vmap`` over the batched model inside one jitted ``lax.scan``; the model is a
   jit *argument*, so JAX's persistent compilation cache (``~/.cache/ptool/jax``) reuses
-  the compile across processes for the same task and batch size.
+  the compile across processes for the same task and batch size. Batches above
+  :data:`MJX_CHUNK` rollouts run as consecutive calls of that size (the last one padded
+  with repeats), because XLA's CPU runtime deadlocked on larger ones (see there).
 """
 
 from __future__ import annotations
@@ -37,6 +39,13 @@ ENGINES = ("mujoco", "mjx")
 #: Memory budget (bytes) of one ``mujoco.rollout`` call's outputs; larger batches are chunked.
 MAX_ROLLOUT_BYTES = 256 * 2**20
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+#: Most rollouts per compiled MJX call. On the 2-core CPU (jax 0.10.2), lifting_pancake at
+#: 128 and 256 rollouts deadlocked in XLA's CPU runtime within the first 100 steps, every
+#: thread idle and the caller waiting on the result (also with
+#: ``--xla_cpu_multi_thread_eigen=false`` or ``--xla_cpu_use_xnnpack=false``); each half
+#: of the 128 tools ran in ~55 s, and 64 rollouts per call ran as fast per rollout as 256
+#: did on hammering (``benchmarks/results/sims_speed.json``).
+MJX_CHUNK = 64
 
 
 class SignatureError(ValueError):
@@ -232,15 +241,27 @@ class _Hashable:
         return isinstance(other, _Hashable) and self.key == other.key
 
 
+def _take(mb, axes, rows: np.ndarray):
+    """The batched model restricted to ``rows`` (the stacked leaves only; shared ones as they are)."""
+    leaves, tdef = jax.tree_util.tree_flatten(mb)
+    ax = jax.tree_util.tree_flatten(axes, is_leaf=lambda x: x is None)[0]
+    return tdef.unflatten([x[rows] if a == 0 else x for x, a in zip(leaves, ax)])
+
+
 def rollout_mjx(models: Sequence[mujoco.MjModel], controls: np.ndarray, n_steps: int,
-                record_every: int = 1) -> Trajectory:
+                record_every: int = 1, chunk: int = MJX_CHUNK) -> Trajectory:
     """Roll out ``B`` models with MJX in float64, vmapped over a batched model, one jitted scan.
 
     Args and result as :func:`rollout_mujoco`. Contacts are capped by the model's
     ``max_contact_points`` / ``max_geom_pairs`` numerics where the task sets them.
+    ``chunk``: most rollouts per compiled call (:data:`MJX_CHUNK`); a larger batch runs as
+    ``ceil(B / chunk)`` calls of ``chunk`` rollouts, the last padded with repeats of its
+    final model, so it compiles once.
     """
     from mujoco import mjx
 
+    if int(chunk) < 1:
+        raise ValueError(f"chunk must be at least 1, got {chunk}")
     if not jax.config.jax_enable_x64:
         jax.config.update("jax_enable_x64", True)
     enable_compile_cache()
@@ -251,8 +272,18 @@ def rollout_mjx(models: Sequence[mujoco.MjModel], controls: np.ndarray, n_steps:
     d0 = mjx.make_data(_put(models[0]))
     axes_h = _Hashable(axes)
     run = _mjx_runner_from(axes_h, n_steps, record_every)
-    qp, qv, sd = run(mb, d0, jnp.asarray(u))
-    return Trajectory(np.asarray(qp), np.asarray(qv), np.asarray(sd))
+    B = len(models)
+    if B <= chunk:
+        out = [run(mb, d0, jnp.asarray(u))]
+    else:
+        out = []
+        for s in range(0, B, chunk):
+            rows = np.minimum(np.arange(s, s + chunk), B - 1)
+            qp, qv, sd = run(_take(mb, axes, rows), d0, jnp.asarray(u[rows]))
+            n = min(chunk, B - s)
+            out.append((qp[:n], qv[:n], sd[:n]))
+    qp, qv, sd = (np.concatenate([np.asarray(o[i]) for o in out]) for i in range(3))
+    return Trajectory(qp, qv, sd)
 
 
 @lru_cache(maxsize=16)

@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 
 from ._calibration import thresholds
-from ._engines import ENGINES, run_models
+from ._engines import ENGINES, MJX_CHUNK, run_models
 from ._geometry import tool_geometries
 from .tasks import TASK_NAMES, get_task
 
@@ -110,8 +110,9 @@ def simulate(ptools, task: str, engine: str | None = None, runs: int = 3, seed: 
       engine: ``"mujoco"`` (C rollout) or ``"mjx"``; default :data:`DEFAULT_ENGINE`.
       runs: runs per p-tool (run 1 nominal, the others perturbed), at least 1.
       seed: perturbation seed; results are deterministic for a seed.
-      batch_size: rollouts per engine call (MJX compiles once per task and batch size;
-        the last batch is padded with repeats to keep that size).
+      batch_size: rollouts per engine call (MJX compiles once per task and batch size,
+        at most :data:`sims_mjx._engines.MJX_CHUNK`, the size it runs larger batches in;
+        a smaller last batch is padded with repeats to keep that size).
       progress: show a progress bar (stderr).
     """
     v = validate_ptools(ptools, task)
@@ -150,8 +151,9 @@ def simulate(ptools, task: str, engine: str | None = None, runs: int = 3, seed: 
         if not models:
             continue
         n_real = len(models)
-        if engine == "mjx" and n_real < int(batch_size) and K > tools_per_batch:
-            pad = int(batch_size) - n_real  # keep one compiled shape per batch size
+        shape = min(int(batch_size), MJX_CHUNK)  # MJX's compiled batch (larger ones run in chunks)
+        if engine == "mjx" and n_real < shape and K > tools_per_batch:
+            pad = shape - n_real  # keep one compiled shape per batch size
             models += [models[-1]] * pad
             ctrls += [ctrls[-1]] * pad
         tr = run_models(models, np.stack(ctrls), mod.N_STEPS, mod.RECORD_EVERY, engine)

@@ -154,7 +154,9 @@ def test_engines_agree_on_hammering():
     ms = _models(names)
     u = np.stack([H.controls(m) for m in ms])
     c = rollout_mujoco(ms, u, H.N_STEPS, H.RECORD_EVERY)
-    j = rollout_mjx(ms, u, H.N_STEPS, H.RECORD_EVERY)
+    # in chunks of 3 (the last one padded), as batches above MJX_CHUNK run: each row must
+    # still be its own tool's rollout
+    j = rollout_mjx(ms, u, H.N_STEPS, H.RECORD_EVERY, chunk=3)
     assert c.qpos.shape == j.qpos.shape == (4, H.N_STEPS // H.RECORD_EVERY + 1, ms[0].nq)
     # identical start (mj_resetData + mj_forward) and a smooth free swing before the impact
     assert np.allclose(c.qpos[:, :20], j.qpos[:, :20], atol=1e-6)
