@@ -38,7 +38,7 @@ import numpy as np
 from ._deform import unbend, untaper
 from ._lm import lm_minimise
 from ._rotation import matrix_to_euler_zyz, rot_z, rotvec_to_matrix
-from ._sampling import _sample_points
+from ._sampling import _sample_points, _sample_points_normals
 from ._superquadric import (SUPERELLIPSOID, SUPERPARABOLOID, Superquadric, inside_outside_canonical,
                             paraboloid_value_and_grad)
 
@@ -94,7 +94,9 @@ class FitConfig(NamedTuple):
     select: how the coarse stage's start and the sub-fit are chosen: ``"symmetric"``
       (default, the paper's) ``D(P,S) + D(S,P)``, or ``"points"``: ``D(P,S)`` alone, which
       does not penalise surface where the cloud has no points (a partial view's hidden
-      side). The reported ``fit_score`` is ``D(P,S) + D(S,P)`` either way.
+      side); among the sub-fits it is measured to the tangent planes of the samples
+      (:func:`_to_sample_planes`), as the nearest-sample distance's floor hid the exact fit.
+      The reported ``fit_score`` is ``D(P,S) + D(S,P)`` either way.
     subfits: which of :data:`SUBFITS` to run and choose from (the others are skipped
       and reported with score inf); the plain fit always runs, as the others start from it.
     similarity: the plain fit's fine stage also starts from the chosen coarse start's
@@ -141,7 +143,9 @@ class FitConfig(NamedTuple):
 #: ``benchmarks/fit_accuracy.py`` (the 60% of points nearest a random surface point)
 #: this raised the success rate from the defaults' 0.08 to 0.88 on plain shapes, 0.04 to
 #: 0.68 on tapered and 0.00 to 0.40 on bent ones; the similarity start (``similarity=True``,
-#: 2026-12-17) then 0.88 to 0.94 on plain partial views and 0.96 to 1.00 with 20% outliers.
+#: 2026-12-17) then 0.88 to 0.94 on plain partial views and 0.96 to 1.00 with 20% outliers;
+#: choosing the sub-fit by the distance to the samples' tangent planes (:func:`_select`)
+#: then 0.94 to 1.00 on plain, 0.68 to 0.74 on tapered and 0.40 to 0.60 on bent partial views.
 PARTIAL_VIEW = FitConfig(cost="radial", extent="radius", select="points", similarity=True)
 
 
@@ -277,12 +281,37 @@ def _selection_from(d2: jax.Array, p_to_s: jax.Array, w: jax.Array, select: str)
     return _mean_over(p_to_s, w) if select == "points" else _symmetric_from(d2, p_to_s, w)
 
 
+#: The tangential offset from its nearest sample that :func:`_to_sample_planes` takes as lying on
+#: the sample's patch, in units of ``sqrt(area / samples)``, the side of one sample's share.
+PATCH_RADIUS = 0.7
+
+
+def _to_sample_planes(P: jax.Array, d2: jax.Array, S: jax.Array, N: jax.Array, spacing: jax.Array) -> jax.Array:
+    """``(N,)`` each point's distance to the sampled surface through its nearest sample: to
+    that sample's tangent plane (normals ``N`` ``(K, 3)``), plus how far the point lies
+    along the plane beyond ``PATCH_RADIUS * spacing`` (an open rim's plane does not extend).
+
+    Unlike the distance to the nearest sample, it has no floor of about half the sample
+    spacing (~2 mm on 1000 samples of a 5 cm part), which hid the difference between an
+    exact fit and a wrong one of a partial view."""
+    j = jnp.argmin(d2, axis=1)
+    diff = P - S[j]
+    dn = jnp.abs(jnp.sum(diff * N[j], axis=1))
+    along = jnp.sqrt(jnp.maximum(jnp.sum(diff * diff, axis=1) - dn * dn, 0.0))
+    return jnp.sqrt(dn * dn + jnp.maximum(along - PATCH_RADIUS * spacing, 0.0) ** 2)
+
+
 def _scores(P: jax.Array, mask: jax.Array, inliers: jax.Array, S: jax.Array,
-            select: str = "symmetric") -> tuple[jax.Array, jax.Array]:
+            select: str = "symmetric", normals: jax.Array | None = None,
+            spacing: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
     """:func:`symmetric_distance` on all valid points, and the selection score
-    (:func:`_selection_from`) on the ``inliers`` only, from one distance matrix."""
+    (:func:`_selection_from`) on the ``inliers`` only, from one distance matrix. With
+    ``"points"`` the selection score is the mean of :func:`_to_sample_planes` (``normals``
+    and ``spacing`` of the sample ``S`` needed)."""
     d2 = _pairwise_sq(P, S)
     p_to_s = jnp.sqrt(jnp.min(d2, axis=1))
+    if select == "points":
+        return _symmetric_from(d2, p_to_s, mask), _mean_over(_to_sample_planes(P, d2, S, normals, spacing), inliers)
     return _symmetric_from(d2, p_to_s, mask), _selection_from(d2, p_to_s, inliers, select)
 
 
@@ -626,10 +655,18 @@ def _select(mask: jax.Array, sqs: Superquadric, scores: jax.Array, inlier_scores
     # choose by the score on the filtered points (robust to isolated outliers), report the paper's
     allowed = jnp.array([use[name] for name in SUBFITS])
     cand = jnp.where(allowed, inlier_scores, jnp.inf)
-    # the simplest sub-fit (order of SUBFITS) within SIMPLER_WITHIN of the best: smaller
-    # differences are sampling noise of the score, not a better shape
-    best = jnp.argmax(cand <= (1.0 + SIMPLER_WITHIN) * jnp.min(cand))
+    # the sub-fits within SIMPLER_WITHIN of the best: smaller differences are sampling noise
+    # of the score, not a better shape; the simplest of them (order of SUBFITS) is chosen
+    near = cand <= (1.0 + SIMPLER_WITHIN) * jnp.min(cand)
     scores = jnp.where(allowed, scores, jnp.inf)
+    if config.select == "points":
+        # D(P,S) to the sample planes has no sampling floor, so near-ties are real: a closed
+        # superellipsoid through a noisy bowl's points fits them as well as the open
+        # superparaboloid. Among them, the least surface away from the points (the lower
+        # D(P,S) + D(S,P)) wins; the simplest one lost noisy paraboloids (0.80 -> 0.70, measured)
+        best = jnp.argmin(jnp.where(near, scores, jnp.inf))
+    else:
+        best = jnp.argmax(near)
     sq = jax.tree.map(lambda v: v[best], sqs)
     return FitResult(sq, scores[best], sqs, scores, best, jnp.sum(mask > 0).astype(jnp.int32))
 
@@ -642,10 +679,15 @@ def _score(points: jax.Array, mask: jax.Array, inl: jax.Array, solved: _Solved,
     tensors are several times slower on CPU), each sampled as what it is (no deformation
     a sub-fit does not have)."""
     mask = mask.astype(points.dtype)
-    out = [_scores(points, mask, inl,
-                   _sample_points(jax.tree.map(lambda v, j=j: v[j], solved.sqs), solved.keys[j], config.n_points,
-                                  SCORE_GRID, variant), config.select)
-           for j, variant in enumerate(_slot_variants(config))]
+    out = []
+    for j, variant in enumerate(_slot_variants(config)):
+        sq, n = jax.tree.map(lambda v, j=j: v[j], solved.sqs), config.n_points
+        if config.select == "points":
+            S, N, area = _sample_points_normals(sq, solved.keys[j], n, SCORE_GRID, variant)
+            out.append(_scores(points, mask, inl, S, config.select, N, jnp.sqrt(area / n)))
+        else:
+            out.append(_scores(points, mask, inl, _sample_points(sq, solved.keys[j], n, SCORE_GRID, variant),
+                               config.select))
     return jnp.stack([o[0] for o in out]), jnp.stack([o[1] for o in out])
 
 

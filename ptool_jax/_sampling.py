@@ -128,7 +128,13 @@ def surface_point(sq: Superquadric, uv: jax.Array) -> jax.Array:
 
 def surface_point_and_normal(sq: Superquadric, uv: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Point, unit outward normal and area density ``|dp/du x dp/dv|`` at ``uv``."""
-    f = lambda t: surface_point(sq, t)  # noqa: E731
+    return _surface_point_and_normal(sq, uv)
+
+
+def _surface_point_and_normal(sq: Superquadric, uv: jax.Array, variant: str | None = None
+                              ) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """:func:`surface_point_and_normal`; a static ``variant`` as in :func:`_surface_point`."""
+    f = lambda t: _surface_point(sq, t, variant)  # noqa: E731
     p, du = jax.jvp(f, (uv,), (jnp.array([1.0, 0.0], uv.dtype),))
     _, dv = jax.jvp(f, (uv,), (jnp.array([0.0, 1.0], uv.dtype),))
     n = jnp.cross(dv, du)
@@ -146,6 +152,12 @@ def _sample_uv(sq: Superquadric, key: jax.Array, n: int, grid: tuple[int, int], 
                ) -> jax.Array:
     """``(n, 2)`` parameters of close-to-uniform surface samples: cells of a ``grid`` over
     ``uv`` drawn in proportion to their area (stratified), jittered within the cell."""
+    return _sample_uv_area(sq, key, n, grid, variant)[0]
+
+
+def _sample_uv_area(sq: Superquadric, key: jax.Array, n: int, grid: tuple[int, int], variant: str | None = None
+                    ) -> tuple[jax.Array, jax.Array]:
+    """:func:`_sample_uv` and the surface area ``()`` it measured on the grid (m^2)."""
     dtype = sq.scale.dtype
     nu, nv = grid
     centres = _cell_centres(nu, nv, dtype)
@@ -164,7 +176,7 @@ def _sample_uv(sq: Superquadric, key: jax.Array, n: int, grid: tuple[int, int], 
     cell = jnp.clip(jnp.searchsorted(cdf, targets), 0, nu * nv - 1)
     jitter = jax.random.uniform(k2, (n, 2), dtype) - 0.5
     uv = centres[cell] + jitter * jnp.array([1.0 / nu, 1.0 / nv], dtype)
-    return jnp.stack([jnp.clip(uv[:, 0], 1e-6, 1.0 - 1e-6), jnp.mod(uv[:, 1], 1.0)], -1)
+    return jnp.stack([jnp.clip(uv[:, 0], 1e-6, 1.0 - 1e-6), jnp.mod(uv[:, 1], 1.0)], -1), jnp.sum(area)
 
 
 def _sample_surface(sq: Superquadric, key: jax.Array, n: int = 1000, grid: tuple[int, int] = (GRID_U, GRID_V)
@@ -188,6 +200,15 @@ def _sample_points(sq: Superquadric, key: jax.Array, n: int, grid: tuple[int, in
     deformations it does not have, for fit scores: 0.2-0.7 of the time (measured;
     plain and paraboloid the least)."""
     return jax.vmap(lambda t: _surface_point(sq, t, variant))(_sample_uv(sq, key, n, grid, variant))
+
+
+def _sample_points_normals(sq: Superquadric, key: jax.Array, n: int, grid: tuple[int, int], variant: str
+                           ) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """:func:`_sample_points` with the unit normals ``(n, 3)`` at the samples and the
+    surface area ``()`` (m^2) of the sampled SQ."""
+    uv, area = _sample_uv_area(sq, key, n, grid, variant)
+    pts, nrm, _ = jax.vmap(lambda t: _surface_point_and_normal(sq, t, variant))(uv)
+    return pts, nrm, area
 
 
 sample_surface = jax.jit(_sample_surface, static_argnames=("n", "grid"))

@@ -206,3 +206,35 @@ def test_e2_dual_start_is_the_similar_shape_of_the_other_basin(e2):
     unturned = _to_sq(x.at[4].set(2.0 - e2), eye, 0, eye, zero, one)
     assert surface_chamfer(sq, dual) < 0.02 < 0.15 < surface_chamfer(sq, unturned)
     assert surface_chamfer(sq, _to_sq(*_e2_dual(xd, Rd), 0, eye, zero, one)) < 5e-4
+
+
+def test_distance_to_sample_planes_has_no_sampling_floor():
+    """PARTIAL_VIEW chooses its sub-fit by each point's distance to the tangent plane of its
+    nearest surface sample. Points on the surface are far nearer to it than to the nearest
+    sample (that floor, ~half the sample spacing, hid wrong fits of partial views); a point
+    3 mm out along the normal is 3 mm away; a far point is within a patch radius of its
+    nearest-sample distance (an open rim's plane does not extend). The sampler's area is the
+    surface's (a sphere's 4 pi r^2)."""
+    from ptool_jax._fit import PATCH_RADIUS, SCORE_GRID, _pairwise_sq, _to_sample_planes
+    from ptool_jax._sampling import _sample_points_normals
+
+    r = 0.04
+    sphere = pt.Superquadric.create(scale=(r, r, r), shape=(1.0, 1.0))
+    _, _, area = _sample_points_normals(sphere, jax.random.key(0), 1000, SCORE_GRID, "plain")
+    assert float(area) == pytest.approx(4 * np.pi * r * r, rel=0.01)
+    for kind, variant in (("bent", "bent"), ("tapered", "tapered"), ("paraboloid", "paraboloid")):
+        sq = random_sq(np.random.default_rng(3), kind)
+        S, N, area = _sample_points_normals(sq, jax.random.key(0), 1000, SCORE_GRID, variant)
+        h = jnp.sqrt(area / 1000)
+        on = pt.sample_surface(sq, jax.random.key(1), 2000)
+
+        def both(P):
+            d2 = _pairwise_sq(P, S)
+            return np.asarray(jnp.sqrt(jnp.min(d2, axis=1))), np.asarray(_to_sample_planes(P, d2, S, N, h))
+
+        nn, d = both(on.points)
+        assert np.mean(d) < 0.2 * np.mean(nn), (kind, np.mean(d), np.mean(nn))
+        nn_out, d_out = both(on.points + 0.003 * on.normals)
+        assert np.median(np.abs(d_out - 0.003)) < 1e-4, kind
+        nn_far, d_far = both(on.points[:100] + 0.2 * on.normals[:100])
+        assert np.all(d_far <= nn_far + 1e-9) and np.all(d_far >= nn_far - PATCH_RADIUS * float(h) - 1e-9), kind
