@@ -286,15 +286,15 @@ def _selection_from(d2: jax.Array, p_to_s: jax.Array, w: jax.Array, select: str)
 PATCH_RADIUS = 0.7
 
 
-def _to_sample_planes(P: jax.Array, d2: jax.Array, S: jax.Array, N: jax.Array, spacing: jax.Array) -> jax.Array:
-    """``(N,)`` each point's distance to the sampled surface through its nearest sample: to
-    that sample's tangent plane (normals ``N`` ``(K, 3)``), plus how far the point lies
-    along the plane beyond ``PATCH_RADIUS * spacing`` (an open rim's plane does not extend).
+def _to_sample_planes(P: jax.Array, j: jax.Array, S: jax.Array, N: jax.Array, spacing: jax.Array) -> jax.Array:
+    """``(N,)`` each point's distance to the sampled surface through its nearest sample
+    (index ``j`` ``(N,)`` into ``S``): to that sample's tangent plane (normals ``N`` ``(K, 3)``),
+    plus how far the point lies along the plane beyond ``PATCH_RADIUS * spacing`` (an open
+    rim's plane does not extend).
 
     Unlike the distance to the nearest sample, it has no floor of about half the sample
     spacing (~2 mm on 1000 samples of a 5 cm part), which hid the difference between an
     exact fit and a wrong one of a partial view."""
-    j = jnp.argmin(d2, axis=1)
     diff = P - S[j]
     dn = jnp.abs(jnp.sum(diff * N[j], axis=1))
     along = jnp.sqrt(jnp.maximum(jnp.sum(diff * diff, axis=1) - dn * dn, 0.0))
@@ -309,9 +309,12 @@ def _scores(P: jax.Array, mask: jax.Array, inliers: jax.Array, S: jax.Array,
     ``"points"`` the selection score is the mean of :func:`_to_sample_planes` (``normals``
     and ``spacing`` of the sample ``S`` needed)."""
     d2 = _pairwise_sq(P, S)
-    p_to_s = jnp.sqrt(jnp.min(d2, axis=1))
     if select == "points":
-        return _symmetric_from(d2, p_to_s, mask), _mean_over(_to_sample_planes(P, d2, S, normals, spacing), inliers)
+        # one pass over d2 gives the nearest sample's index and (the same value as min) its distance
+        j = jnp.argmin(d2, axis=1)
+        p_to_s = jnp.sqrt(jnp.take_along_axis(d2, j[:, None], axis=1)[:, 0])
+        return _symmetric_from(d2, p_to_s, mask), _mean_over(_to_sample_planes(P, j, S, normals, spacing), inliers)
+    p_to_s = jnp.sqrt(jnp.min(d2, axis=1))
     return _symmetric_from(d2, p_to_s, mask), _selection_from(d2, p_to_s, inliers, select)
 
 

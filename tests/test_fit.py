@@ -230,7 +230,8 @@ def test_distance_to_sample_planes_has_no_sampling_floor():
 
         def both(P):
             d2 = _pairwise_sq(P, S)
-            return np.asarray(jnp.sqrt(jnp.min(d2, axis=1))), np.asarray(_to_sample_planes(P, d2, S, N, h))
+            return (np.asarray(jnp.sqrt(jnp.min(d2, axis=1))),
+                    np.asarray(_to_sample_planes(P, jnp.argmin(d2, axis=1), S, N, h)))
 
         nn, d = both(on.points)
         assert np.mean(d) < 0.2 * np.mean(nn), (kind, np.mean(d), np.mean(nn))
