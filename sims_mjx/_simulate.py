@@ -12,6 +12,7 @@ batching, order or chunking.
 from __future__ import annotations
 
 import zlib
+from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple, Sequence
 
 import mujoco
@@ -128,16 +129,15 @@ def simulate(ptools, task: str, engine: str | None = None, runs: int = 3, seed: 
     K = len(v)
     out_runs = np.full((K, runs), np.nan)
     reasons_runs = np.full((K, runs), "", dtype=object)
-    jobs = [(k, r) for k in range(K) for r in range(runs)]
     from ptool_jax._progress import progress_bar
 
     tools_per_batch = max(1, int(batch_size) // runs)
-    starts = range(0, K, tools_per_batch)
-    for s in progress_bar(starts, total=K, enabled=progress, desc=task, unit="tool", step=tools_per_batch):
-        ks = list(range(s, min(K, s + tools_per_batch)))
-        geoms = tool_geometries(v[ks], task)
+    batches = [list(range(s, min(K, s + tools_per_batch))) for s in range(0, K, tools_per_batch)]
+
+    def prepare(ks: list[int]):
+        """Geometry, compiled models and controls of one batch's runs (host work)."""
         models, idx, ctrls = [], [], []
-        for k, tg in zip(ks, geoms):
+        for k, tg in zip(ks, tool_geometries(v[ks], task)):
             pert = perturbations(v[k], runs, seed)
             for r in range(runs):
                 try:
@@ -148,21 +148,41 @@ def simulate(ptools, task: str, engine: str | None = None, runs: int = 3, seed: 
                 models.append(m)
                 idx.append((k, r))
                 ctrls.append(mod.controls(m))
-        if not models:
-            continue
-        n_real = len(models)
-        shape = min(int(batch_size), MJX_CHUNK)  # MJX's compiled batch (larger ones run in chunks)
-        if engine == "mjx" and n_real < shape and K > tools_per_batch:
-            pad = shape - n_real  # keep one compiled shape per batch size
-            models += [models[-1]] * pad
-            ctrls += [ctrls[-1]] * pad
-        tr = run_models(models, np.stack(ctrls), mod.N_STEPS, mod.RECORD_EVERY, engine)
+        return models, idx, ctrls
+
+    def score(models, idx, tr) -> None:
         for j, (k, r) in enumerate(idx):
             ms = mod.measure(models[j], tr.qpos[j], tr.qvel[j], tr.sensordata[j])
             if ms.failed or not np.isfinite(ms.output):
                 reasons_runs[k, r] = ms.reason or "nan"
             else:
                 out_runs[k, r] = ms.output
+
+    # One host thread prepares the next batch and measures the last one while the engine
+    # (which releases the GIL) rolls out the current one: the host work no longer leaves
+    # the engine's cores idle between batches.
+    with ThreadPoolExecutor(1) as host:
+        pending = host.submit(prepare, batches[0]) if batches else None
+        scored = None
+        for i in progress_bar(range(len(batches)), total=K, enabled=progress, desc=task, unit="tool",
+                              step=tools_per_batch):
+            models, idx, ctrls = pending.result()
+            if i + 1 < len(batches):
+                pending = host.submit(prepare, batches[i + 1])
+            if not models:
+                continue
+            n_real = len(models)
+            shape = min(int(batch_size), MJX_CHUNK)  # MJX's compiled batch (larger ones run in chunks)
+            if engine == "mjx" and n_real < shape and K > tools_per_batch:
+                pad = shape - n_real  # keep one compiled shape per batch size
+                models += [models[-1]] * pad
+                ctrls += [ctrls[-1]] * pad
+            tr = run_models(models, np.stack(ctrls), mod.N_STEPS, mod.RECORD_EVERY, engine)
+            if scored is not None:
+                scored.result()  # at most one batch's trajectories wait to be measured
+            scored = host.submit(score, models, idx, tr)
+        if scored is not None:
+            scored.result()
     ok = np.isfinite(out_runs)
     failed = ~ok.any(axis=1)
     output = np.full(K, np.nan)

@@ -88,6 +88,61 @@ def test_categories_order(outputs):
         assert cg > cb, (task, outputs[task, good], outputs[task, bad])
 
 
+def test_grain_pile_starts_at_rest_and_sleeps():
+    """Scene v3: the settled pile is at rest when a run begins, so MuJoCo C puts it to sleep
+    until the tool arrives (v2's pile had 69 grains above 1 cm/s at step 0, and never slept)."""
+    m = _model("scooping_grains", "bowl")
+    d = mujoco.MjData(m)
+    u = scooping_grains.controls(m)
+    for k in range(40):  # 0.2 s; the bowl reaches the pile after ~0.7 s
+        d.ctrl[:] = u[k]
+        mujoco.mj_step(m, d)
+    v = d.qvel[[m.joint(f"grain_{k}").dofadr[0] for k in range(scooping_grains.N_GRAINS)]]
+    assert np.abs(v).max() < scooping_grains.SETTLED_SPEED
+    assert d.ntree_awake == 1  # only the tool's tree (elbow + tool) is simulated
+
+
+def test_spilled_grain_comes_to_rest():
+    """A grain flicked out of the box onto the frictionless ground stops (the grains' drag)
+    instead of sliding on at 1 m/s until the run reads as a blow-up (scene v2)."""
+    m = _model("scooping_grains", "bowl")
+    d = mujoco.MjData(m)
+    j = m.joint("grain_0")
+    x0 = 0.3
+    d.qpos[j.qposadr[0]:j.qposadr[0] + 3] = [x0, 0.0, scooping_grains.GRAIN_RADIUS - scooping_grains.BOX_WALL_THICKNESS]
+    d.qvel[j.dofadr[0]] = 1.0  # m/s along +x
+    for _ in range(int(round(2.0 / m.opt.timestep))):  # 2 s, tool held up (target 0)
+        mujoco.mj_step(m, d)
+    tau = scooping_grains.GRAIN_MASS / scooping_grains.GRAIN_DAMPING
+    assert abs(d.qvel[j.dofadr[0]]) < 0.1
+    assert x0 < d.qpos[j.qposadr[0]] < x0 + 1.0 * tau + 0.01  # at most v0 * tau further
+
+
+#: A 1.1 g ToolWeb reference p-tool (a 15 cm stick with an 8 mm superparaboloid cup).
+TINY_SPOON = np.array([0.0039, 0.004, 0.0767, 0.1369, 1.0762, 0.0, 0.0, 0.0, 0.0, 0.0041, 0.0091, 0.0046, 0.1, 1.0,
+                       0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0884, -0.0001, -3.1412, -1.5708, 0.0011])
+
+
+@pytest.mark.parametrize("armature", [None, 0.0])
+def test_light_tools_do_not_blow_up(monkeypatch, armature):
+    """The elbow's armature (a held tool moves with the arm, not like a free 1 g body) keeps
+    a 1.1 g tool's contacts with the grains stable at the 5 ms step; without it the same run
+    flings grains (a blow-up), while the elbow itself tracks its ramp either way."""
+    if armature is not None:
+        monkeypatch.setattr(scooping_grains, "ELBOW_ARMATURE", armature)
+    m = scooping_grains.build_spec(tool_geometry(TINY_SPOON, "scooping_grains")).compile()
+    u = scooping_grains.controls(m)
+    tr = run_models([m], u[None], scooping_grains.N_STEPS, 1, "mujoco")
+    angle = tr.qpos[0, -len(u):, m.joint("elbow").qposadr[0]]  # the frames after each step
+    assert np.abs(angle - u[:, 0]).max() < 0.05  # rad; the ramp's lag is kv / kp * 1 rad/s = 0.033
+    every = slice(None, None, scooping_grains.RECORD_EVERY)  # the frames a simulation records
+    ms = scooping_grains.measure(m, tr.qpos[0, every], tr.qvel[0, every], tr.sensordata[0, every])
+    if armature is None:
+        assert not ms.failed, ms.reason
+    else:
+        assert ms.failed and ms.reason == "blow-up"
+
+
 # ----------------------------------------------------------------------------- structure
 
 
@@ -189,7 +244,7 @@ def test_scores_on_known_states():
 @pytest.mark.skipif(not SLOW, reason="MJX on these scenes takes minutes on CPU; set PTOOL_SLOW_TESTS=1")
 @pytest.mark.parametrize("task,tools,n_steps", [("rolling_dough", ("rolling_pin", "fork"), 100),
                                                 ("cutting_lasagna", ("knife", "bottle"), 200),
-                                                ("scooping_grains", ("bowl", "knife"), 100)])
+                                                ("scooping_grains", ("bowl", "knife"), 200)])  # 1 s at 5 ms: in the pile
 def test_mjx_matches_mujoco_on_short_schedule(task, tools, n_steps):
     """Shortened schedule (contact has begun): MJX and C states agree to a few mm."""
     mod = get_task(task)

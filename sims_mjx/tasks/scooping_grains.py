@@ -4,14 +4,23 @@ Scene (world frame, metres; box floor at ``z = 0``, box centred on ``x = y = 0``
 
 - An open box, inner ``BOX_INNER`` (0.23 m square), walls ``BOX_WALL_HEIGHT`` high, and
   ``N_GRAINS`` loose spheres (radius ``GRAIN_RADIUS`` 14.5 mm, ``GRAIN_MASS``, free
-  joints). Grains start at rest in a packing computed once per process
-  (:func:`settled_grains`: a jittered lattice with the fixed ``GRAIN_SEED``, settled for
-  ``SETTLE_STEPS`` in the box alone), so every run and tool meets the same pile.
+  joints, a little linear drag ``GRAIN_DAMPING``). Grains start at rest in a packing
+  computed once per process (:func:`settled_grains`: a jittered lattice with the fixed
+  ``GRAIN_SEED``, settled for ``SETTLE_STEPS`` in the box alone), so every run and tool
+  meets the same pile. The drag (time constant ``GRAIN_MASS / GRAIN_DAMPING`` = 0.5 s,
+  under 7% of a grain's weight at 0.3 m/s) is what lets the frictionless pile come to
+  rest and a spilled grain stop: without it (scene version 2) 69 of the 100 grains still
+  moved faster than 1 cm/s when a run began, and a grain flicked out of the box slid on
+  the frictionless ground until it passed ``BLOWUP_DISTANCE``, which failed 6 of 59
+  reference p-tools as "blow-ups". At rest, MuJoCo's sleeping (``SLEEP_TOLERANCE``) stops
+  simulating the pile while the tool is away from it; MJX ignores the flag and simulates
+  every grain.
 - Contacts only grain<->grain, grain<->box, grain<->tool (contype/conaffinity bits):
   the tool passes through the box, which keeps the scene cheap and the placement
   simple. Solver: ``SOLVER`` x ``SOLVER_ITERATIONS`` (measured on the 2-core CPU, see
   the report in the tests).
-- Tool: on the elbow, a revolute joint about world y. The task frame (action axis up,
+- Tool: on the elbow, a revolute joint about world y (rotor inertia ``ELBOW_ARMATURE``,
+  which keeps the contacts of the lightest tools stable at ``TIMESTEP``). The task frame (action axis up,
   grasp->action along +x) is used as is: the grasp centre is ``ELBOW_ARM`` (0.1 m) in +x
   of the elbow, the tool horizontal, the action part's opening up. The elbow sits at
   ``x = ELBOW_X`` and at the height that puts the action centre ``ACTION_DEPTH`` above
@@ -21,7 +30,7 @@ Scene (world frame, metres; box floor at ``z = 0``, box centred on ``x = y = 0``
 Motion (open loop): a position servo (``SERVO_KP``, ``SERVO_KV``, torque limit
 ``SERVO_TORQUE``) follows a fixed ramp: down (+y rotation, which swings +x to -z) at
 ``SWING_RATE`` (1 rad/s) through 90 degrees, hold ``HOLD_BOTTOM`` (0.1 s), back up at
-1 rad/s to 0, then hold for the rest of the run (0.66 s) so loose grains settle or fall off. On the way down
+1 rad/s to 0, then hold for the rest of the run (0.56 s) so loose grains settle or fall off. On the way down
 the head goes in back first; on the way up it moves opening first and scoops.
 
 Measurement: the number of grains *held in the action part's cavity* at the end: grains
@@ -69,9 +78,12 @@ __all__ = [
 NAME = "scooping_grains"
 #: 24 slots: a single-part bowl is a shell of 12 staves (2 rings of 6), a ladle's head 6.
 N_TOOL_GEOMS = 24
-TIMESTEP = 0.002  # s
-N_STEPS = 1900  # 3.8 s
-RECORD_EVERY = 50
+#: s. 2 ms until scene version 3; 5 ms with the elbow's armature, the grains' drag and
+#: sleeping runs a rollout 2.9x faster (single thread, 10 reference p-tools, interleaved)
+#: with nominal outputs correlated 0.997 with the 2 ms scene's (59 reference p-tools).
+TIMESTEP = 0.005
+N_STEPS = 760  # 3.8 s
+RECORD_EVERY = 20
 #: Provisional category thresholds in grains (the original's: 1 / 3 / 5).
 THRESHOLDS = (1.0, 3.0, 5.0)
 
@@ -84,9 +96,16 @@ N_GRAINS = 100
 GRAIN_RADIUS = 0.0145  # m
 GRAIN_MASS = 1e-4  # kg
 GRAIN_FRICTION = 0.1
+#: N s/m (and N m s/rad: a free joint's damping acts on all six dofs; frictionless
+#: contacts exert no torque on a sphere, so the rotational part changes nothing).
+GRAIN_DAMPING = 2e-4
+#: m/s: MuJoCo C puts a tree to sleep once its speed stays below this.
+SLEEP_TOLERANCE = 1e-3
 GRAIN_SEED = 20250612
 GRAIN_LATTICE = (7, 7)  # grains per layer (x, y)
-SETTLE_STEPS = 500  # steps of TIMESTEP to settle the pile once
+SETTLE_STEPS = 600  # steps of TIMESTEP (3 s) to settle the pile once
+#: m/s: the settled pile's fastest grain must be slower than this.
+SETTLED_SPEED = 0.01
 TOOL_FRICTION = 0.5
 #: Every contact is frictionless (condim 1). With the original's grain friction 0.1
 #: (condim 3) CG x 10, CG x 30 and Newton x 3-10 all let the settled pile of 0.1 g grains
@@ -97,6 +116,10 @@ SOLVER = mujoco.mjtSolver.mjSOL_CG
 SOLVER_ITERATIONS = 10
 ELBOW_ARM = 0.10  # m, elbow -> grasp centre along +x
 ELBOW_X = -0.09  # m
+#: kg m^2: rotor inertia of the elbow joint: a held tool moves with the arm, not like a
+#: free body of its own mass. Without it, at the 5 ms step, the contacts of a 1 g tool with
+#: the grains blew up (4 of 59 reference p-tools failed, all of 1-5 g).
+ELBOW_ARMATURE = 0.01
 #: m: the action centre's height above the floor at the bottom of the swing (the pile
 #: is two layers, ~45 mm, deep); the tool may dip below the floor (it does not collide
 #: with the box).
@@ -110,7 +133,7 @@ SERVO_TORQUE = 50.0  # N m
 ABOVE_BOTTOM = 0.015  # m
 RIM_MARGIN = GRAIN_RADIUS  # m: a held grain's centre is at most this far above the rim
 #: Bumped when the scene or the measurement changes (labels of another version are not resumed).
-SCENE_VERSION = 2
+SCENE_VERSION = 3
 CONTACT_DEPTH = 0.005  # m
 BLOWUP_DISTANCE = 2.0  # m
 BLOWUP_SPEED = 20.0  # m/s
@@ -127,6 +150,8 @@ def _add_options(spec: mujoco.MjSpec) -> None:
     opt.iterations = SOLVER_ITERATIONS
     opt.ls_iterations = 6
     opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    opt.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
+    opt.sleep_tolerance = SLEEP_TOLERANCE
 
 
 def _add_box(spec: mujoco.MjSpec) -> None:
@@ -147,7 +172,7 @@ def _add_box(spec: mujoco.MjSpec) -> None:
 def _add_grains(spec: mujoco.MjSpec, positions: np.ndarray) -> None:
     for k, p in enumerate(positions):
         b = spec.worldbody.add_body(name=f"grain_{k}", pos=list(p))
-        b.add_freejoint(name=f"grain_{k}")
+        b.add_freejoint(name=f"grain_{k}").damping = [GRAIN_DAMPING, 0.0, 0.0]
         b.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[GRAIN_RADIUS, 0, 0], mass=GRAIN_MASS,
                    contype=_GRAIN_BIT, conaffinity=_GRAIN_BIT | _BOX_BIT | _TOOL_BIT, condim=CONDIM,
                    friction=[GRAIN_FRICTION, 0.005, 0.0001], rgba=[0.9, 0.9, 0.3, 1])
@@ -190,8 +215,10 @@ def settled_grains() -> np.ndarray:
     for _ in range(SETTLE_STEPS):
         mujoco.mj_step(m, d)
     pos = d.qpos.reshape(N_GRAINS, 7)[:, :3].copy()
-    if not np.isfinite(pos).all() or np.abs(pos[:, :2]).max() > BOX_INNER / 2:
-        raise RuntimeError("the grain pile did not settle inside the box; check the grain constants")
+    speed = np.linalg.norm(d.qvel.reshape(N_GRAINS, 6)[:, :3], axis=1).max()
+    if not np.isfinite(pos).all() or np.abs(pos[:, :2]).max() > BOX_INNER / 2 or not speed < SETTLED_SPEED:
+        raise RuntimeError(f"the grain pile did not settle inside the box (fastest grain {speed:.3g} m/s); "
+                           "check the grain constants")
     pos.flags.writeable = False
     return pos
 
@@ -239,7 +266,7 @@ def build_spec(tool: ToolGeometry, perturbation: np.ndarray | None = None) -> mu
 
     reach_x = ELBOW_ARM + float(tool.action_centre[0])
     elbow = spec.worldbody.add_body(name=_ELBOW, pos=[ELBOW_X, 0.0, ACTION_DEPTH + reach_x])
-    elbow.add_joint(name=_ELBOW, type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0.0, 1.0, 0.0])
+    elbow.add_joint(name=_ELBOW, type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0.0, 1.0, 0.0], armature=ELBOW_ARMATURE)
     elbow.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.01, 0, 0], mass=0.05, contype=0, conaffinity=0,
                    rgba=[0.3, 0.3, 0.3, 1])
     body = attach_tool(elbow, tool, name=_TOOL_BODY, pos=[ELBOW_ARM + p[0], p[1], p[2]], quat=rotvec_quat(p[3:]),
