@@ -93,6 +93,19 @@ def _unit_perp(v: np.ndarray, axis: np.ndarray) -> np.ndarray | None:
     return None if n < 1e-9 * max(1.0, np.linalg.norm(v)) or n < 1e-12 else w / n
 
 
+def _euler_zyz(angles: np.ndarray) -> np.ndarray:
+    """NumPy twin of :func:`ptool_jax.euler_zyz_to_matrix` (``(3,)`` rad -> ``(3, 3)``) for host-side
+    geometry: the same products in the same order (bitwise equal on all 1564 reference p-tools),
+    without JAX's per-operation dispatch (21 us instead of 6 ms)."""
+    def rz(a: float) -> np.ndarray:
+        c, s = np.cos(a), np.sin(a)
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+    c, s = np.cos(angles[1]), np.sin(angles[1])
+    ry = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    return rz(angles[0]) @ ry @ rz(angles[2])
+
+
 def task_rotation(vector: np.ndarray, task) -> np.ndarray:
     """``(3, 3)`` rotation from the canonical frame to the task frame.
 
@@ -109,7 +122,7 @@ def task_rotation(vector: np.ndarray, task) -> np.ndarray:
     """
     v = np.asarray(vector, float)
     a, c = _directions(task)
-    A = np.asarray(pt.euler_zyz_to_matrix(jnp.asarray(v[21:24])))
+    A = _euler_zyz(v[21:24])
     z = A[:, 2]
     d = None
     for cand in (v[18:21], np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])):
@@ -299,8 +312,14 @@ def _mass_fn():
 
 
 def _mass_properties(vectors: np.ndarray):
-    m, c, i, vol = _mass_fn()(jnp.asarray(vectors, jnp.float64))
-    return np.asarray(m), np.asarray(c), np.asarray(i), np.asarray(vol)
+    """Mass, centre of mass, inertia and volume of ``(K, 25)`` p-tools, in one jit call whose
+    batch is padded to a power of two (so a few compilations, ~3 s each, serve every ``K``)."""
+    V = np.asarray(vectors, np.float64).reshape(-1, 25)
+    k = len(V)
+    pad = 1 << max(0, k - 1).bit_length()
+    Vp = np.concatenate([V, np.repeat(V[-1:], pad - k, axis=0)]) if pad > k else V
+    m, c, i, vol = _mass_fn()(jnp.asarray(Vp))
+    return np.asarray(m)[:k], np.asarray(c)[:k], np.asarray(i)[:k], np.asarray(vol)[:k]
 
 
 # ---------------------------------------------------------------------- the tool
@@ -360,7 +379,7 @@ def tool_geometry(vector: np.ndarray, task, n_geoms: int | None = None, *, _mass
     else:
         m, com, inertia = _mass
     grasp, action = _Part(v[0:9]), _Part(v[9:18])
-    A = R @ np.asarray(pt.euler_zyz_to_matrix(jnp.asarray(v[21:24])))
+    A = R @ _euler_zyz(v[21:24])
     ga = R @ v[18:21]
     single = float(np.sum(v[18:21] ** 2)) < 1e-18
     half = G // 2

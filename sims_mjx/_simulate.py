@@ -34,6 +34,9 @@ DEFAULT_ENGINE = "mujoco"
 PERTURB_POS_M = 0.002  # m, per axis
 PERTURB_ROT_RAD = float(np.deg2rad(1.0))  # rad, per angle
 DEFAULT_BATCH = 256
+#: Runs per MuJoCo C call when a task's runs differ in length (its ``run_steps``): the runs
+#: are sorted by length and each call lasts its longest run.
+LENGTH_GROUP = 64
 
 
 class SimResult(NamedTuple):
@@ -101,6 +104,39 @@ def _compile(mod, tool, pert) -> mujoco.MjModel:
     return spec.compile()
 
 
+def run_steps(mod, model: mujoco.MjModel) -> int:
+    """Steps of one run: the task's ``run_steps(model)`` where it has one, else ``N_STEPS``."""
+    f = getattr(mod, "run_steps", None)
+    n = mod.N_STEPS if f is None else int(f(model))
+    if not (0 < n <= mod.N_STEPS and n % mod.RECORD_EVERY == 0):
+        raise ValueError(f"{mod.NAME}: run_steps {n} must be a positive multiple of RECORD_EVERY "
+                         f"({mod.RECORD_EVERY}) and at most N_STEPS ({mod.N_STEPS})")
+    return n
+
+
+def _rollout(mod, models: list, ctrls: list, steps: list[int], engine: str) -> list[tuple]:
+    """Roll out one batch: per run ``(qpos, qvel, sensordata)`` up to its own end, i.e. its
+    first ``steps[j] // RECORD_EVERY + 1`` records.
+
+    MuJoCo C runs groups of similar-length runs, each to the group's longest; MJX (one
+    compiled length per task) runs all ``N_STEPS`` and the records are cut the same way,
+    so both engines measure a run at the same time.
+    """
+    if engine == "mujoco" and len(set(steps)) > 1:
+        order = np.argsort(steps, kind="stable")
+        groups = [order[s:s + LENGTH_GROUP] for s in range(0, len(order), LENGTH_GROUP)]
+    else:
+        groups = [np.arange(len(models))]
+    out: list = [None] * len(models)
+    for g in groups:
+        n = int(max(steps[j] for j in g)) if engine == "mujoco" else mod.N_STEPS
+        tr = run_models([models[j] for j in g], np.stack([ctrls[j][:n] for j in g]), n, mod.RECORD_EVERY, engine)
+        for i, j in enumerate(g):
+            t = steps[j] // mod.RECORD_EVERY + 1
+            out[j] = (tr.qpos[i, :t], tr.qvel[i, :t], tr.sensordata[i, :t])
+    return out
+
+
 def simulate(ptools, task: str, engine: str | None = None, runs: int = 3, seed: int = 0,
              batch_size: int = DEFAULT_BATCH, progress: bool = False) -> SimResult:
     """Simulate ``K`` p-tools on a task; ``runs`` jittered runs each, the label is their median.
@@ -136,7 +172,7 @@ def simulate(ptools, task: str, engine: str | None = None, runs: int = 3, seed: 
 
     def prepare(ks: list[int]):
         """Geometry, compiled models and controls of one batch's runs (host work)."""
-        models, idx, ctrls = [], [], []
+        models, idx, ctrls, steps = [], [], [], []
         for k, tg in zip(ks, tool_geometries(v[ks], task)):
             pert = perturbations(v[k], runs, seed)
             for r in range(runs):
@@ -148,11 +184,12 @@ def simulate(ptools, task: str, engine: str | None = None, runs: int = 3, seed: 
                 models.append(m)
                 idx.append((k, r))
                 ctrls.append(mod.controls(m))
-        return models, idx, ctrls
+                steps.append(run_steps(mod, m))
+        return models, idx, ctrls, steps
 
-    def score(models, idx, tr) -> None:
+    def score(models, idx, records) -> None:
         for j, (k, r) in enumerate(idx):
-            ms = mod.measure(models[j], tr.qpos[j], tr.qvel[j], tr.sensordata[j])
+            ms = mod.measure(models[j], *records[j])
             if ms.failed or not np.isfinite(ms.output):
                 reasons_runs[k, r] = ms.reason or "nan"
             else:
@@ -166,7 +203,7 @@ def simulate(ptools, task: str, engine: str | None = None, runs: int = 3, seed: 
         scored = None
         for i in progress_bar(range(len(batches)), total=K, enabled=progress, desc=task, unit="tool",
                               step=tools_per_batch):
-            models, idx, ctrls = pending.result()
+            models, idx, ctrls, steps = pending.result()
             if i + 1 < len(batches):
                 pending = host.submit(prepare, batches[i + 1])
             if not models:
@@ -177,10 +214,11 @@ def simulate(ptools, task: str, engine: str | None = None, runs: int = 3, seed: 
                 pad = shape - n_real  # keep one compiled shape per batch size
                 models += [models[-1]] * pad
                 ctrls += [ctrls[-1]] * pad
-            tr = run_models(models, np.stack(ctrls), mod.N_STEPS, mod.RECORD_EVERY, engine)
+                steps += [steps[-1]] * pad
+            records = _rollout(mod, models, ctrls, steps, engine)
             if scored is not None:
                 scored.result()  # at most one batch's trajectories wait to be measured
-            scored = host.submit(score, models, idx, tr)
+            scored = host.submit(score, models, idx, records)
         if scored is not None:
             scored.result()
     ok = np.isfinite(out_runs)

@@ -68,9 +68,12 @@ class TaskModule(Protocol):
       The compiled model's structure (nq, nv, nu, ngeom, geom types per slot, sensors)
       must not depend on the tool, so thousands of tools batch without recompiling.
     - ``controls(model) -> (N_STEPS, nu)``: the fixed open-loop control schedule.
+    - optional ``run_steps(model) -> int``: where a run's length depends on the tool, its
+      steps (a multiple of ``RECORD_EVERY``, at most ``N_STEPS``); without it every run
+      lasts ``N_STEPS``. MuJoCo C stops there; MJX runs on and the records are cut.
     - ``measure(model, qpos, qvel, sensordata) -> Measurement`` from the recorded
       trajectory, arrays ``(T, nq)``, ``(T, nv)``, ``(T, nsensordata)`` with
-      ``T = N_STEPS // RECORD_EVERY + 1`` (row 0 = initial state, after ``mj_forward``).
+      ``T = run_steps // RECORD_EVERY + 1`` (row 0 = initial state, after ``mj_forward``).
       Numpy only; NaN or blown-up states must give ``failed=True``.
     """
 

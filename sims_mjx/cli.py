@@ -93,6 +93,7 @@ def draw_rollout(vector: np.ndarray, task: str, out: str, n_frames: int = 4) -> 
     import mujoco
 
     from ._geometry import tool_geometry
+    from ._simulate import run_steps
     from .tasks import get_task
 
     mod = get_task(task)
@@ -101,7 +102,7 @@ def draw_rollout(vector: np.ndarray, task: str, out: str, n_frames: int = 4) -> 
     mujoco.mj_resetData(m, d)
     mujoco.mj_forward(m, d)
     u = mod.controls(m)
-    frames = np.linspace(0, mod.N_STEPS, n_frames).astype(int)
+    frames = np.linspace(0, run_steps(mod, m), n_frames).astype(int)
     fig, axes = plt.subplots(1, n_frames, figsize=(4 * n_frames, 4))
     step = 0
     for ax, fr in zip(np.atleast_1d(axes), frames):

@@ -78,9 +78,38 @@ def test_pancake_hinge_limits_are_radians():
     np.testing.assert_allclose(sag, expect, rtol=0.1)
 
 
-@pytest.mark.skipif(not os.environ.get("PTOOL_SLOW"), reason="MJX lifting compile ~1-2 min; PTOOL_SLOW=1 runs it")
+@pytest.mark.skipif(os.environ.get("PTOOL_SLOW_TESTS") != "1",
+                    reason="MJX lifting compile ~1-2 min; PTOOL_SLOW_TESTS=1 runs it")
 def test_lifting_engines_agree_on_categories():
     V = _v("spatula", "pencil")
     c = simulate(V, "lifting_pancake", engine="mujoco", runs=1)
     j = simulate(V, "lifting_pancake", engine="mjx", runs=1)
     assert np.array_equal(c.category, j.category)
+
+
+def test_lifting_run_ends_a_hold_after_its_own_lift(monkeypatch):
+    """Scene v3: a run lasts the slide, the tool's own lift (faster for lighter tools) and
+    HOLD_S, and simulate's C rollouts stopped there score exactly like a full ``N_STEPS``
+    rollout measured on its records up to that step."""
+    import sims_mjx._simulate as S
+    from sims_mjx import tool_geometry
+    from sims_mjx._engines import run_models
+
+    V = _v("spatula", "pencil", "hammer")  # 0.12, 0.006, 0.5 kg
+    ms = [S._compile(L, tool_geometry(v, L.NAME), np.zeros(6)) for v in V]
+    steps = [S.run_steps(L, m) for m in ms]
+    assert steps[1] < steps[0] < steps[2] <= L.N_STEPS
+    hold = int(round(L.HOLD_S / L.TIMESTEP))
+    for m, n in zip(ms, steps):
+        t_end = L.slide_distance() / L.SLIDE_SPEED + L.LIFT_HEIGHT / L.lift_speed(m.body("tool").mass[0]) + L.HOLD_S
+        assert 0 <= n * L.TIMESTEP - t_end < L.RECORD_EVERY * L.TIMESTEP
+        u = L.controls(m)
+        assert np.array_equal(u[n - hold:n], np.broadcast_to(u[n - 1], (hold, 2)))  # held still for HOLD_S
+        assert not np.array_equal(u[n - hold - L.RECORD_EVERY - 1], u[n - 1])  # and not much longer
+    full = run_models(ms, np.stack([L.controls(m) for m in ms]), L.N_STEPS, L.RECORD_EVERY, "mujoco")
+    monkeypatch.setattr(S, "LENGTH_GROUP", 1)  # every rollout stops at its own end
+    r = S.simulate(V, L.NAME, engine="mujoco", runs=1)
+    for j, (m, n) in enumerate(zip(ms, steps)):
+        t = n // L.RECORD_EVERY + 1
+        expect = L.measure(m, full.qpos[j, :t], full.qvel[j, :t], full.sensordata[j, :t])
+        assert not expect.failed and r.runs[j, 0] == expect.output, (j, r.runs[j, 0], expect)

@@ -102,6 +102,31 @@ def test_grain_pile_starts_at_rest_and_sleeps():
     assert d.ntree_awake == 1  # only the tool's tree (elbow + tool) is simulated
 
 
+@pytest.mark.parametrize("task, tool, tol", [("rolling_dough", "fork", 1e-2), ("cutting_lasagna", "knife", 1e-4)])
+def test_sleeping_elements_leave_the_score_unchanged(task, tool, tol):
+    """Rolling v3 / cutting v2: MuJoCo C freezes the dough elements or lasagne columns the
+    tool is not touching (each is its own tree), and wakes them on contact: the score is
+    the one with sleeping off (fork 6.516 both; knife to 2e-7)."""
+    mod = get_task(task)
+    models = []
+    for sleep in (True, False):
+        spec = mod.build_spec(tool_geometry(EXAMPLE_TOOLS[tool], task), None)
+        if not sleep:
+            spec.option.enableflags &= ~int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+        models.append(spec.compile())
+    on, off = (mod.measure(m, *(x[0] for x in run_models([m], mod.controls(m)[None], mod.N_STEPS,
+                                                          mod.RECORD_EVERY, "mujoco")))
+               for m in models)
+    assert not on.failed and not off.failed and abs(on.output - off.output) < tol, (on, off)
+    m = models[0]
+    d = mujoco.MjData(m)
+    u = mod.controls(m)
+    for k in range(51):
+        d.ctrl[:] = u[k]
+        mujoco.mj_step(m, d)
+    assert m.ntree == mod.GRID**2 + 1 and d.ntree_awake < 0.1 * m.ntree  # the tool has touched none yet
+
+
 def test_spilled_grain_comes_to_rest():
     """A grain flicked out of the box onto the frictionless ground stops (the grains' drag)
     instead of sliding on at 1 m/s until the run reads as a blow-up (scene v2)."""
@@ -223,6 +248,24 @@ def test_failures_are_flagged(task):
     far = qp.copy()
     far[-1, :] += 10.0  # everything 10 m away
     assert mod.measure(m, far, qv, sd).failed
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_every_step_records_are_not_a_reset(task):
+    """A run recorded after every step reads clock 0 twice (the initial state, then the first
+    step's sensors, computed before time advances): not an auto-reset. A clock that goes
+    back, or stalls later, is one."""
+    mod = get_task(task)
+    m = _model(task, "bowl")
+    n = 30
+    tr = run_models([m], mod.controls(m)[None, :n], n, 1, "mujoco")
+    clock = tr.sensordata[0, :, m.sensor("clock").adr[0]]
+    assert clock[0] == clock[1] == 0.0
+    assert mod.measure(m, tr.qpos[0], tr.qvel[0], tr.sensordata[0]).reason != "nan"
+    for k in (5, 1):  # the clock back to 0 at record 5 / stalled at record 2
+        sd = tr.sensordata[0].copy()
+        sd[k + 1:, m.sensor("clock").adr[0]] = sd[k, m.sensor("clock").adr[0]] if k == 1 else 0.0
+        assert mod.measure(m, tr.qpos[0], tr.qvel[0], sd).reason == "nan"
 
 
 def test_scores_on_known_states():

@@ -34,6 +34,26 @@ def new_spec(name: str, timestep: float, gravity: float) -> mujoco.MjSpec:
     return spec
 
 
+def clock_went_back(model: mujoco.MjModel, sensordata: np.ndarray) -> bool:
+    """Whether the ``clock`` sensor in ``sensordata (T, nsensordata)`` shows an auto-reset.
+
+    MuJoCo C silently resets a diverged run to its initial state, so its time goes back or
+    stalls between records. Only the first two records may read the same time: sensors
+    are computed before time advances, so with a record after every step the first
+    step's reads the initial 0.
+    """
+    clock = np.asarray(sensordata)[:, model.sensor("clock").adr[0]]
+    d = np.diff(clock)
+    return bool(np.any(d[:1] < 0) or np.any(d[1:] <= 0))
+
+
+def enable_sleep(spec: mujoco.MjSpec, tolerance: float) -> None:
+    """Turn on MuJoCo C's sleeping: a tree whose speed stays below ``tolerance`` (m/s) is
+    frozen until something awake touches it. MJX accepts the flag and simulates every tree."""
+    spec.option.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
+    spec.option.sleep_tolerance = float(tolerance)
+
+
 def rotvec_quat(rv: np.ndarray) -> np.ndarray:
     """``(3,)`` rotation vector (rad) -> ``(4,)`` wxyz quaternion."""
     angle = float(np.linalg.norm(rv))

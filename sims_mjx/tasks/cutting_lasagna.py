@@ -41,7 +41,7 @@ import numpy as np
 
 from .._geometry import attach_tool
 from .._types import Measurement, ToolGeometry
-from ._common import box_corners, checked_perturbation, new_spec, quat_mat, rotvec_quat
+from ._common import box_corners, checked_perturbation, clock_went_back, enable_sleep, new_spec, quat_mat, rotvec_quat
 
 __all__ = [
     "NAME",
@@ -85,6 +85,14 @@ CONDIM = 1
 #: tool shoves ~100 light columns at once (the tool was kicked back 1 m); frictionless
 #: CG x 10 tracks the ramp to 2 cm at ~2x the speed of Newton.
 SOLVER_ITERATIONS = 10
+#: m/s: MuJoCo C puts a column (its own tree) to sleep once its speed stays below this and
+#: wakes it when the tool touches it; untouched columns are at rest, so scores change by
+#: <= 3e-7 (40 reference p-tools) and a rollout runs 1.07x faster (single thread). MJX
+#: accepts the flag and ignores it.
+SLEEP_TOLERANCE = 1e-4
+#: Bumped when the scene or the measurement changes (labels of another version are not resumed).
+#: 2: sleeping (``SLEEP_TOLERANCE``).
+SCENE_VERSION = 2
 APPROACH = 0.15  # m
 REST_GAP = 0.001  # m
 FAST_SPEED = 0.5  # m/s
@@ -127,6 +135,7 @@ def build_spec(tool: ToolGeometry, perturbation: np.ndarray | None = None) -> mu
     opt.iterations = SOLVER_ITERATIONS
     opt.ls_iterations = 6
     opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    enable_sleep(spec, SLEEP_TOLERANCE)
 
     # the table is drawn only: nothing touches it (columns slide, the tool is above it)
     spec.worldbody.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[1.0, 1.0, 0.1], contype=0,
@@ -186,18 +195,12 @@ def _column_adr(model: mujoco.MjModel) -> np.ndarray:
                      for i in range(GRID) for j in range(GRID)])
 
 
-def _reset_happened(model: mujoco.MjModel, sensordata: np.ndarray) -> bool:
-    s = model.sensor("clock")
-    clock = np.asarray(sensordata)[:, s.adr[0]]
-    return bool(len(clock) > 1 and np.any(np.diff(clock) <= 0))
-
-
 def measure(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, sensordata: np.ndarray) -> Measurement:
     """The score from ``qpos (T, nq)``, ``qvel (T, nv)``, ``sensordata (T, nsensordata)``."""
     qpos = np.asarray(qpos, float)
     if not (np.isfinite(qpos).all() and np.isfinite(qvel).all() and np.isfinite(sensordata).all()):
         return Measurement(float("nan"), True, "nan")
-    if _reset_happened(model, sensordata):
+    if clock_went_back(model, sensordata):
         return Measurement(float("nan"), True, "nan")
     adr = _column_adr(model)
     disp = np.linalg.norm(qpos[:, adr], axis=2)  # (T, n) m, columns start at qpos 0

@@ -20,6 +20,8 @@ Collisions: only tool <-> nail (contype/conaffinity bits 1 and 2).
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
@@ -143,8 +145,9 @@ def _rot_xyz(r: np.ndarray) -> np.ndarray:
     return Rz @ Ry @ Rx
 
 
-def _swing(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
-    """Free swing under the full torque, without the nail: ``(theta (N+1,), omega (N+1,))``.
+def _swing(model: mujoco.MjModel, until: float = math.inf) -> tuple[np.ndarray, np.ndarray]:
+    """Free swing under the full torque, without the nail: ``(theta (n+1,), omega (n+1,))``,
+    integrated for ``n = N_STEPS`` steps or until ``theta`` first reaches ``until`` (rad).
 
     Same semi-implicit Euler as MuJoCo's, with the elbow inertia (tool + armature)
     and the gravity torque ``m g r_x(theta)`` of the compiled model.
@@ -160,18 +163,17 @@ def _swing(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
     inertia = float(col[dof])
     arm = model.body("arm").id
     r = d.subtree_com[arm] - d.xanchor[j.id]
-    m = float(model.body_subtreemass[arm])
-    g = -GRAVITY
-    th = np.zeros(N_STEPS + 1)
-    om = np.zeros(N_STEPS + 1)
-    for k in range(N_STEPS):
-        c, s = np.cos(th[k]), np.sin(th[k])
-        rx = r[0] * c + r[2] * s  # com x offset after rotating by theta about +y
-        tau = TORQUE if om[k] < OMEGA_MAX else 0.0
-        acc = (tau + m * g * rx) / inertia
-        om[k + 1] = om[k] + TIMESTEP * acc
-        th[k + 1] = th[k] + TIMESTEP * om[k + 1]
-    return th, om
+    mg = float(model.body_subtreemass[arm]) * -GRAVITY
+    r0, r2 = float(r[0]), float(r[2])
+    th, om = [0.0], [0.0]
+    for _ in range(N_STEPS):  # Python floats: several times faster than numpy scalars, the same numbers
+        if th[-1] >= until:
+            break
+        rx = r0 * math.cos(th[-1]) + r2 * math.sin(th[-1])  # com x offset after rotating by theta about +y
+        tau = TORQUE if om[-1] < OMEGA_MAX else 0.0
+        om.append(om[-1] + TIMESTEP * ((tau + mg * rx) / inertia))
+        th.append(th[-1] + TIMESTEP * om[-1])
+    return np.array(th), np.array(om)
 
 
 def controls(model: mujoco.MjModel) -> np.ndarray:
@@ -180,11 +182,10 @@ def controls(model: mujoco.MjModel) -> np.ndarray:
     :data:`TORQUE` while the swing is slower than :data:`OMEGA_MAX`, until
     :data:`CUTOFF_MARGIN_RAD` before the nominal contact angle; 0 afterwards.
     """
-    th, om = _swing(model)
-    on = (th[:-1] < SWING_RAD - CUTOFF_MARGIN_RAD)
-    cut = int(np.argmin(on)) if not on.all() else N_STEPS
-    u = np.where(om[:-1] < OMEGA_MAX, TORQUE, 0.0)
-    u[cut:] = 0.0
+    th, om = _swing(model, until=SWING_RAD - CUTOFF_MARGIN_RAD)
+    cut = len(th) - 1  # the first step at the cutoff angle (N_STEPS if never reached)
+    u = np.zeros(N_STEPS)
+    u[:cut] = np.where(om[:cut] < OMEGA_MAX, TORQUE, 0.0)
     return u[:, None]
 
 

@@ -13,8 +13,9 @@ its foremost point 0.1 m in front of the pancake's edge.
 Open-loop control (what replaces "slide until the stop box, then lift"): position
 servos follow a fixed reference per tool (:func:`controls`): +x at 0.1 m/s over the
 known distance from the start to the stop box (the placement fixes it), then +z at
-``0.25 sqrt(0.2 / m_tool)`` m/s (clamped) for 0.15 m, then hold; the output is
-measured on the last record, :data:`HOLD_S` after the lift ends.
+``0.25 sqrt(0.2 / m_tool)`` m/s (clamped) for 0.15 m, then hold; a run lasts
+:func:`run_steps` (until :data:`HOLD_S` after the lift ends) and the output is measured
+on its last record. ``N_STEPS`` is the longest run (the slowest lift).
 
 Output: a plane fitted (least squares) to the 12 ring spheres; ``s_angle = 1 +
 tilt/(pi/2)``, ``s_n = 2 - (ring spheres within 10 mm of the plane)/12``,
@@ -35,17 +36,18 @@ from .._types import Measurement, ToolGeometry
 from ._common import new_spec, quat_mat
 
 __all__ = ["NAME", "N_TOOL_GEOMS", "TIMESTEP", "N_STEPS", "RECORD_EVERY", "THRESHOLDS", "build_spec",
-           "controls", "measure", "lift_speed"]
+           "controls", "run_steps", "measure", "lift_speed"]
 
 # ---------------------------------------------------------------------- scene constants
 NAME = "lifting_pancake"
 N_TOOL_GEOMS = 16
 TIMESTEP = 0.002  # s
-N_STEPS = 2800  # 5.6 s: slide <= 2.1 s, lift <= 2.5 s, hold 1 s
+N_STEPS = 2800  # 5.6 s, the longest run: slide 2.03 s, lift <= 2.5 s, hold 1 s
 RECORD_EVERY = 20
 #: Bumped when the scene or the measurement changes (labels of another version are not resumed).
 #: 2: the hinge limit is 0.8 rad as meant (it compiled as 0.8 degrees: a rigid pancake).
-SCENE_VERSION = 2
+#: 3: a run ends :data:`HOLD_S` after the lift (:func:`run_steps`), not at ``N_STEPS``.
+SCENE_VERSION = 3
 #: Provisional category thresholds (score in [0, 3]); original 0.565 / 2 / 2.6468. Calibrated later.
 THRESHOLDS = (0.565, 2.0, 2.6468)
 
@@ -214,6 +216,19 @@ def controls(model: mujoco.MjModel) -> np.ndarray:
     z = np.clip(t - t_slide, 0.0, LIFT_HEIGHT / v) * v
     z = z + m_moving * (-GRAVITY) / SERVO_KP
     return np.stack([x, z], 1)
+
+
+def run_steps(model: mujoco.MjModel) -> int:
+    """Steps of this tool's run: the slide, its lift, then :data:`HOLD_S`, rounded up to a
+    multiple of ``RECORD_EVERY`` (at most ``N_STEPS``), so the last record is the end of the hold.
+
+    Scene v2 measured every tool at ``N_STEPS``, i.e. a light tool (fast lift) held the
+    pancake up to 3.5 s instead of :data:`HOLD_S`.
+    """
+    mass = float(model.body("tool").mass[0])
+    t_end = slide_distance() / SLIDE_SPEED + LIFT_HEIGHT / lift_speed(mass) + HOLD_S
+    n = int(np.ceil(t_end / TIMESTEP / RECORD_EVERY - 1e-9)) * RECORD_EVERY
+    return min(N_STEPS, n)
 
 
 def score(ring: np.ndarray, ring0_z: float) -> float:

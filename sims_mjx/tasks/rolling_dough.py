@@ -48,7 +48,7 @@ import numpy as np
 
 from .._geometry import attach_tool
 from .._types import Measurement, ToolGeometry
-from ._common import box_corners, checked_perturbation, new_spec, quat_mat, rotvec_quat
+from ._common import box_corners, checked_perturbation, clock_went_back, enable_sleep, new_spec, quat_mat, rotvec_quat
 
 __all__ = [
     "NAME",
@@ -121,9 +121,15 @@ BLOWUP_SPEED = 30.0  # m/s
 #: 100 iterations) at no measurable cost in C: Newton stops at ``tolerance`` first.
 SOLVER_ITERATIONS = 10
 LS_ITERATIONS = 6
+#: m/s: MuJoCo C puts a tree (here each dough element, alone on its slide) to sleep once
+#: its speed stays below this, and wakes it when the tool touches it. Elements the tool is
+#: not pressing are frozen by their friction loss anyway, so sleeping changes scores by
+#: <= 0.002 (of 10; 40 reference p-tools, 5e-4 on average) and runs a rollout 1.96x
+#: faster (single thread). MJX accepts the flag and ignores it.
+SLEEP_TOLERANCE = 1e-4
 #: Bumped when the scene or the measurement changes (labels of another version are not resumed).
-#: 2: ``SOLVER_ITERATIONS`` 4 -> 10.
-SCENE_VERSION = 2
+#: 2: ``SOLVER_ITERATIONS`` 4 -> 10. 3: sleeping (``SLEEP_TOLERANCE``).
+SCENE_VERSION = 3
 REFERENCE_COUNT = 100  # the original's element count (sum of squares -> count * variance)
 
 # MuJoCo collision bits: the tool has contype TOOL_BIT, the world/objects conaffinity TOOL_BIT.
@@ -174,6 +180,7 @@ def build_spec(tool: ToolGeometry, perturbation: np.ndarray | None = None) -> mu
     opt.iterations = SOLVER_ITERATIONS
     opt.ls_iterations = LS_ITERATIONS
     opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    enable_sleep(spec, SLEEP_TOLERANCE)
 
     table = spec.worldbody.add_geom()
     table.name = "table"
@@ -281,8 +288,7 @@ def measure(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, sensordat
     sensordata = np.asarray(sensordata, float)
     if not (np.isfinite(qpos).all() and np.isfinite(qvel).all() and np.isfinite(sensordata).all()):
         return Measurement(float("nan"), True, "nan")
-    clock = sensordata[:, model.sensor("clock").adr[0]]
-    if len(clock) > 1 and np.any(np.diff(clock) <= 0):
+    if clock_went_back(model, sensordata):
         return Measurement(float("nan"), True, "nan")
     fj = model.joint(_TOOL_JOINT)
     pa, va = fj.qposadr[0], fj.dofadr[0]

@@ -57,7 +57,7 @@ import numpy as np
 
 from .._geometry import attach_tool, geom_aabb
 from .._types import Measurement, ToolGeometry
-from ._common import checked_perturbation, new_spec, quat_mat, rotvec_quat
+from ._common import checked_perturbation, clock_went_back, enable_sleep, new_spec, quat_mat, rotvec_quat
 
 __all__ = [
     "NAME",
@@ -150,8 +150,7 @@ def _add_options(spec: mujoco.MjSpec) -> None:
     opt.iterations = SOLVER_ITERATIONS
     opt.ls_iterations = 6
     opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
-    opt.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
-    opt.sleep_tolerance = SLEEP_TOLERANCE
+    enable_sleep(spec, SLEEP_TOLERANCE)
 
 
 def _add_box(spec: mujoco.MjSpec) -> None:
@@ -303,8 +302,7 @@ def measure(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, sensordat
     qpos, qvel, sensordata = (np.asarray(a, float) for a in (qpos, qvel, sensordata))
     if not (np.isfinite(qpos).all() and np.isfinite(qvel).all() and np.isfinite(sensordata).all()):
         return Measurement(float("nan"), True, "nan")
-    clock = sensordata[:, model.sensor("clock").adr[0]]
-    if len(clock) > 1 and np.any(np.diff(clock) <= 0):
+    if clock_went_back(model, sensordata):
         return Measurement(float("nan"), True, "nan")
     qa = np.array([model.joint(f"grain_{k}").qposadr[0] for k in range(N_GRAINS)])
     va = np.array([model.joint(f"grain_{k}").dofadr[0] for k in range(N_GRAINS)])
