@@ -36,6 +36,7 @@ import numpy as np
 import ptool_jax as pt
 
 from ._types import ToolGeometry
+from .tasks._common import rot_y, rot_z
 
 __all__ = [
     "TASK_DIRECTIONS",
@@ -97,13 +98,7 @@ def _euler_zyz(angles: np.ndarray) -> np.ndarray:
     """NumPy twin of :func:`ptool_jax.euler_zyz_to_matrix` (``(3,)`` rad -> ``(3, 3)``) for host-side
     geometry: the same products in the same order (bitwise equal on all 1564 reference p-tools),
     without JAX's per-operation dispatch (21 us instead of 6 ms)."""
-    def rz(a: float) -> np.ndarray:
-        c, s = np.cos(a), np.sin(a)
-        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-    c, s = np.cos(angles[1]), np.sin(angles[1])
-    ry = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-    return rz(angles[0]) @ ry @ rz(angles[2])
+    return rot_z(angles[0]) @ rot_y(angles[1]) @ rot_z(angles[2])
 
 
 def task_rotation(vector: np.ndarray, task) -> np.ndarray:

@@ -54,6 +54,32 @@ def enable_sleep(spec: mujoco.MjSpec, tolerance: float) -> None:
     spec.option.sleep_tolerance = float(tolerance)
 
 
+def rot_y(a: float) -> np.ndarray:
+    """``(3, 3)`` rotation by ``a`` rad about y."""
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(a: float) -> np.ndarray:
+    """``(3, 3)`` rotation by ``a`` rad about z."""
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rot_xyz(r: np.ndarray) -> np.ndarray:
+    """Rotation ``Rz Ry Rx`` from angles ``(rx, ry, rz)`` (rad)."""
+    cx, sx = np.cos(r[0]), np.sin(r[0])
+    Rx = np.array([[1.0, 0.0, 0.0], [0.0, cx, -sx], [0.0, sx, cx]])
+    return rot_z(r[2]) @ rot_y(r[1]) @ Rx
+
+
+def mat_quat(R: np.ndarray) -> np.ndarray:
+    """``(3, 3)`` rotation -> ``(4,)`` wxyz quaternion (MuJoCo's ``mju_mat2Quat``)."""
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=float).reshape(-1))
+    return q
+
+
 def rotvec_quat(rv: np.ndarray) -> np.ndarray:
     """``(3,)`` rotation vector (rad) -> ``(4,)`` wxyz quaternion."""
     angle = float(np.linalg.norm(rv))

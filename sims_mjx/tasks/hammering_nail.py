@@ -27,7 +27,7 @@ import numpy as np
 
 from .._geometry import attach_tool
 from .._types import Measurement, ToolGeometry
-from ._common import new_spec
+from ._common import mat_quat, new_spec, rot_xyz, rot_y
 
 __all__ = ["NAME", "N_TOOL_GEOMS", "TIMESTEP", "N_STEPS", "RECORD_EVERY", "THRESHOLDS", "build_spec",
            "controls", "measure"]
@@ -75,15 +75,6 @@ _TOOL_BITS, _NAIL_BITS = 1, 2
 NAIL_TOP_WORLD = np.array([TABLE_X, 0.0, TABLE_TOP + NAIL_TOP])
 
 
-def _rot_y(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-
-
-def _quat(R: np.ndarray) -> np.ndarray:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).reshape(-1))
-    return q
 
 
 def striking_point(tool: ToolGeometry) -> np.ndarray:
@@ -94,7 +85,7 @@ def striking_point(tool: ToolGeometry) -> np.ndarray:
 def elbow_position(tool: ToolGeometry) -> np.ndarray:
     """World elbow position such that the striking point meets the nail top after the swing."""
     f = np.array([0.0, 0.0, ARM_LENGTH]) + striking_point(tool)
-    return NAIL_TOP_WORLD - _rot_y(SWING_RAD) @ f
+    return NAIL_TOP_WORLD - rot_y(SWING_RAD) @ f
 
 
 def build_spec(tool: ToolGeometry, perturbation: np.ndarray) -> mujoco.MjSpec:
@@ -127,22 +118,14 @@ def build_spec(tool: ToolGeometry, perturbation: np.ndarray) -> mujoco.MjSpec:
     elbow = wb.add_body(name="arm", pos=list(elbow_position(tool)))
     elbow.add_joint(name="elbow", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0], armature=ELBOW_ARMATURE)
     # the arm itself is massless; the tool body carries the SQ mass properties
-    R = _rot_xyz(p[3:6])
-    attach_tool(elbow, tool, name="tool", pos=np.array([0, 0, ARM_LENGTH]) + p[:3], quat=_quat(R),
+    R = rot_xyz(p[3:6])
+    attach_tool(elbow, tool, name="tool", pos=np.array([0, 0, ARM_LENGTH]) + p[:3], quat=mat_quat(R),
                 contype=_TOOL_BITS, conaffinity=_NAIL_BITS, friction=(TOOL_FRICTION, 0.005, 0.0001),
                 solref=CONTACT_SOLREF)
     act = spec.add_actuator(name="elbow_torque", target="elbow", trntype=mujoco.mjtTrn.mjTRN_JOINT)
     act.set_to_motor()
     return spec
 
-
-def _rot_xyz(r: np.ndarray) -> np.ndarray:
-    """Small rotation ``Rz Ry Rx`` from angles ``(rx, ry, rz)`` (rad)."""
-    cx, sx, cy, sy, cz, sz = np.cos(r[0]), np.sin(r[0]), np.cos(r[1]), np.sin(r[1]), np.cos(r[2]), np.sin(r[2])
-    Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
-    Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-    Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
-    return Rz @ Ry @ Rx
 
 
 def _swing(model: mujoco.MjModel, until: float = math.inf) -> tuple[np.ndarray, np.ndarray]:

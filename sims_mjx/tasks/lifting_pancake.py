@@ -33,7 +33,7 @@ import numpy as np
 
 from .._geometry import attach_tool
 from .._types import Measurement, ToolGeometry
-from ._common import new_spec, quat_mat
+from ._common import mat_quat, new_spec, quat_mat, rot_xyz, rot_y
 
 __all__ = ["NAME", "N_TOOL_GEOMS", "TIMESTEP", "N_STEPS", "RECORD_EVERY", "THRESHOLDS", "build_spec",
            "controls", "run_steps", "measure", "lift_speed"]
@@ -89,21 +89,7 @@ PANCAKE_FRONT = -(PANCAKE_RING_R + PANCAKE_R)  # x of the pancake's front edge
 STOP_FACE_X = SUPPORT_HALF[0]
 
 
-def _rot_y(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
 
-
-def _rot_xyz(r: np.ndarray) -> np.ndarray:
-    cx, sx, cy, sy, cz, sz = np.cos(r[0]), np.sin(r[0]), np.cos(r[1]), np.sin(r[1]), np.cos(r[2]), np.sin(r[2])
-    return (np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]]) @ np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-            @ np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]]))
-
-
-def _quat(R: np.ndarray) -> np.ndarray:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).reshape(-1))
-    return q
 
 
 def _geom_corners(tool: ToolGeometry, R: np.ndarray, part: int | None) -> np.ndarray:
@@ -122,7 +108,7 @@ def _geom_corners(tool: ToolGeometry, R: np.ndarray, part: int | None) -> np.nda
 
 def grasp_position(tool: ToolGeometry) -> np.ndarray:
     """World position of the grasp centre at the start (m), from the pitched tool's geometry."""
-    R = _rot_y(PITCH)
+    R = rot_y(PITCH)
     act = _geom_corners(tool, R, 1)
     every = _geom_corners(tool, R, None)
     z = SUPPORT_TOP + CLEARANCE - act[:, 2].min()
@@ -186,8 +172,8 @@ def build_spec(tool: ToolGeometry, perturbation: np.ndarray) -> mujoco.MjSpec:
     ez = ex.add_body(name="elbow_z")
     ez.add_joint(name="slide_z", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1], armature=SLIDE_ARMATURE)
     ez.add_geom(type=sph, size=[0.005, 0, 0], mass=0.01, contype=0, conaffinity=0, rgba=[0, 0, 0, 0])
-    R = _rot_xyz(p[3:6]) @ _rot_y(PITCH)
-    attach_tool(ez, tool, name="tool", pos=np.array([0, 0, -ARM_LENGTH]) + p[:3], quat=_quat(R),
+    R = rot_xyz(p[3:6]) @ rot_y(PITCH)
+    attach_tool(ez, tool, name="tool", pos=np.array([0, 0, -ARM_LENGTH]) + p[:3], quat=mat_quat(R),
                 contype=_TOOL, conaffinity=_PANCAKE | _STOP, friction=(PANCAKE_FRICTION, 0.005, 0.0001))
     m_move = tool.mass + SLIDE_ARMATURE + 0.02
     kv = 2.0 * np.sqrt(SERVO_KP * m_move)
