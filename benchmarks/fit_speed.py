@@ -63,7 +63,8 @@ def make_clouds(n: int, n_points: int, seed: int) -> list[np.ndarray]:
 def block_size(B: int, workers: int) -> int:
     """The block size ``fit_superquadrics`` will use (mirrors its rule; for the report only)."""
     per_worker = -(-B // workers)
-    return max([b for b in getattr(pt._fit, "BLOCK_SIZES", (1, 8, 32)) if b <= per_worker] or [1])
+    sizes = pt._fit.BLOCK_SIZES
+    return max([b for b in sizes if b <= per_worker] or [sizes[0]])
 
 
 def main(argv=None) -> dict:

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._deform import unbend, untaper
-from ._lm import lm_minimise
+from ._lm import _weighted_median, lm_minimise
 from ._rotation import matrix_to_euler_zyz, rot_z, rotvec_to_matrix
 from ._sampling import _sample_points, _sample_points_normals
 from ._superquadric import (SUPERELLIPSOID, SUPERPARABOLOID, Superquadric, inside_outside_canonical,
@@ -213,27 +213,40 @@ def _ellipsoid_residuals(
     return jnp.sqrt(a[0] * a[1] * a[2]) * r if cost == "solina" else r
 
 
-def _paraboloid_residuals(x: jax.Array, R0: jax.Array, q: jax.Array) -> jax.Array:
+def _paraboloid_residuals(x: jax.Array, R0: jax.Array, q: jax.Array, rim: bool = True) -> jax.Array:
+    """Per-point Sampson distances to a superparaboloid, plus (``rim``, static) how far a
+    point lies above its rim."""
     a, e, _, _ = _unpack(x)
     p = _local_points(x, R0, q)
 
     def one(pt):
         F, g = paraboloid_value_and_grad(pt, a, e)
         sampson = F / jnp.sqrt(jnp.sum(g * g) + 1e-12)
-        above_rim = jnp.maximum(pt[2] - a[2], 0.0)
-        return sampson + above_rim
+        return sampson + jnp.maximum(pt[2] - a[2], 0.0) if rim else sampson
 
     return jax.vmap(one)(p)
 
 
+#: Points within this many robust spreads (1.4826 MAD) of a superparaboloid's surface, or
+#: within ``RIM_FLOOR`` (normalised units: the cloud's half-size is 1), set its rim.
+RIM_SPREADS = 3.0
+RIM_FLOOR = 0.02
+
+
 def _truncate_rim(x: jax.Array, R0: jax.Array, q: jax.Array, w: jax.Array) -> jax.Array:
-    """Move a superparaboloid's rim to the highest data point without changing its surface.
+    """Move a superparaboloid's rim to the highest data point on its surface without
+    changing the surface.
 
     ``(x/a1)^(2/e1) = z/a3`` is invariant under ``a3 -> s a3, a1,a2 -> s^(e1/2) a1,a2``.
+    Only points near the surface (by their Sampson distance) count: an outlier above
+    the bowl that survived the sparse-point filter used to lift the rim to itself and
+    add surface where there is no data.
     """
     a, e, _, _ = _unpack(x)
     z = _local_points(x, R0, q)[:, 2]
-    zmax = jnp.max(jnp.where(w > 0, z, -jnp.inf))
+    r = jnp.abs(_paraboloid_residuals(x, R0, q, rim=False))
+    near = (w > 0) & (r <= jnp.maximum(RIM_SPREADS * 1.4826 * _weighted_median(r, w), RIM_FLOOR))
+    zmax = jnp.max(jnp.where(near, z, -jnp.inf))
     s = jnp.clip(zmax / a[2], 0.1, 10.0)
     la = x[_LOGA] + jnp.log(s) * jnp.array([e[0] / 2, e[0] / 2, 1.0])
     return x.at[_LOGA].set(la)
@@ -761,11 +774,14 @@ def _workers() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
 
 
-#: Block sizes (clouds per compiled call): three fixed ones, so any batch size reuses at
-#: most three compilations. The solver is vmapped over a block, which pays up to about
+#: Block sizes (clouds per compiled call): two fixed ones, so any batch size reuses at
+#: most two compilations. The solver is vmapped over a block, which pays up to about
 #: 16 clouds (measured per cloud: blocks of 16 1.5x faster than blocks of 4, blocks of 32
-#: slower again); a batch uses the largest block that still gives every core work.
-BLOCK_SIZES = (1, 4, 16)
+#: slower again); a batch uses the largest block that still gives every core work, and a
+#: batch of under 4 clouds per core one padded block of 4. There is no block of 1: a lone
+#: cloud in a block of 4 took 114 ms against 70 ms alone (2 cores, measured), and every
+#: program size costs a compile of 40-50 s (trace included) in a fresh process.
+BLOCK_SIZES = (4, 16)
 
 
 def fit_superquadrics(
@@ -810,7 +826,7 @@ def fit_superquadrics(
     M = np.concatenate([m for _, m in PM])
     workers = workers or _workers()
     per_worker = -(-B // workers)
-    block = max([b for b in BLOCK_SIZES if b <= per_worker] or [1])
+    block = max([b for b in BLOCK_SIZES if b <= per_worker] or [BLOCK_SIZES[0]])
     n_blocks = -(-B // block)
     pad = n_blocks * block - B
     P = np.concatenate([P, np.repeat(P[:1], pad, 0)])

@@ -117,23 +117,26 @@ def test_deterministic_and_no_recompilation_for_a_second_batch():
 
 
 def test_results_do_not_depend_on_the_number_of_workers():
+    # 8 clouds: two blocks of 4, one after the other on one worker or side by side on two
     rng = np.random.default_rng(8)
-    clouds = _clouds([random_sq(rng, "plain") for _ in range(4)])
+    clouds = _clouds([random_sq(rng, "plain") for _ in range(8)], n=400)
     one = pt.fit_superquadrics(clouds, 2, workers=1)
     two = pt.fit_superquadrics(clouds, 2, workers=2)
     np.testing.assert_allclose(np.asarray(one.sq.scale), np.asarray(two.sq.scale), rtol=1e-6)
 
 
-def test_a_vmapped_block_fits_each_cloud_as_a_block_of_one():
-    # 32 clouds on one worker run as two blocks of 16 (the solver vmapped over the block);
-    # 3 clouds run one per block: the same clouds and keys give the same fits up to float32
-    # rounding (the LM runs the same steps in another order: ~0.1% of the score)
+def test_a_cloud_in_a_vmapped_block_is_fitted_independently_of_its_companions():
+    # 6 clouds on one worker run as blocks [0-3] and [4, 5, pad, pad] (the solver vmapped
+    # over the block); clouds 0-2 alone share a block with a padding copy of cloud 0. The
+    # same clouds and keys give the same fits whatever else is in the block: only fitting
+    # the padding wastes work, never changes a result.
     rng = np.random.default_rng(9)
-    clouds = _clouds([random_sq(rng, "plain") for _ in range(32)], n=400)
+    clouds = _clouds([random_sq(rng, "plain") for _ in range(6)], n=400)
     block = pt.fit_superquadrics(clouds, 5, workers=1)
-    single = pt.fit_superquadrics(clouds[:3], 5, workers=1)
-    np.testing.assert_allclose(np.asarray(block.fit_score[:3]), np.asarray(single.fit_score), rtol=5e-3)
-    np.testing.assert_allclose(np.asarray(block.sq.scale[:3]), np.asarray(single.sq.scale), rtol=1e-2)
+    alone = pt.fit_superquadrics(clouds[:3], 5, workers=1)
+    np.testing.assert_allclose(np.asarray(block.fit_score[:3]), np.asarray(alone.fit_score), rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(block.sq.scale[:3]), np.asarray(alone.sq.scale), rtol=1e-6)
+    assert not np.allclose(np.asarray(block.sq.scale[4]), np.asarray(block.sq.scale[0]))  # not the padding's fit
 
 
 @pytest.mark.parametrize(
@@ -239,3 +242,24 @@ def test_distance_to_sample_planes_has_no_sampling_floor():
         assert np.median(np.abs(d_out - 0.003)) < 1e-4, kind
         nn_far, d_far = both(on.points[:100] + 0.2 * on.normals[:100])
         assert np.all(d_far <= nn_far + 1e-9) and np.all(d_far >= nn_far - PATCH_RADIUS * float(h) - 1e-9), kind
+
+
+def test_paraboloid_rim_is_set_by_points_on_its_surface_only():
+    """The superparaboloid's rim goes to the highest cloud point on its surface: up past
+    the solver's rim to surface points above it, not up to outliers over the bowl (which
+    survived the sparse-point filter in 20%-outlier clouds and used to lift the rim to
+    themselves: paraboloid success 0.48 -> 0.84 on benchmarks/fit_accuracy.py's d_outlier)."""
+    from ptool_jax._fit import _truncate_rim
+
+    rng = np.random.default_rng(0)
+    r, t = np.sqrt(rng.uniform(0, 0.2, 400)), rng.uniform(0, 2 * np.pi, 400)
+    bowl = np.c_[r * np.cos(t), r * np.sin(t), 4 * r * r]  # z = a3 ((x/a1)^2 + (y/a2)^2), a = (0.5, 0.5, 1), up to z 0.8
+    above = np.array([0.0, 0.0, 1.5]) + 0.01 * rng.normal(size=(40, 3))  # a dense clump over the bowl
+    q = jnp.asarray(np.concatenate([bowl, above]))
+    w = jnp.ones(len(q))
+    a = np.array([0.5, 0.5, 1.0]) * np.array([0.6 ** 0.5, 0.6 ** 0.5, 0.6])  # the same surface, rim at z 0.6
+    x = jnp.zeros(14).at[0:3].set(jnp.log(jnp.asarray(a))).at[3:5].set(1.0)
+    la = np.asarray(_truncate_rim(x, jnp.eye(3), q, w)[0:3])
+    assert np.exp(la[2]) == pytest.approx(bowl[:, 2].max(), rel=1e-6)  # the rim: the bowl's top, not the clump
+    # the surface is unchanged: a1 = 0.5 a3^(e1/2) with e1 = 1
+    np.testing.assert_allclose(np.exp(la[:2]), 0.5 * np.exp(la[2]) ** 0.5, rtol=1e-6)

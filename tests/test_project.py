@@ -16,7 +16,9 @@ from project import _candidates as C
 HANDLE = pt.Superquadric.create(scale=(0.015, 0.015, 0.12), shape=(0.5, 1.0))
 HEAD = pt.Superquadric.create(scale=(0.02, 0.02, 0.05), shape=(0.3, 0.3), euler_zyz=(0.0, np.pi / 2, 0.0),
                               centre=(0.0, 0.0, 0.14))
-SMALL = dict(n_seeds=6, n_radii=4)  # 24 seeded clouds: enough for a two-part tool, quick to fit
+SMALL = dict(n_seeds=6, n_radii=5)  # 30 seeded clouds: enough for a two-part tool, quick to fit
+# (every projection test, and the demo test's 3 seeds x 10 radii, fits 30 clouds: one block size,
+# 4 per call on 2 cores, and one compilation of each candidate-scoring program serve them all)
 
 
 def _cloud(seed=0, n=800):
@@ -239,7 +241,7 @@ def test_dataset_and_evaluate_resume(tmp_path):
         trimesh.PointCloud(pts * np.array([1, 1, s])).export(d / "clouds" / f"{name}.ply")
     (d / "labels_hammering_nail.csv").write_text("tool,mass_kg,score\nlong,0.5,4\nshort,0.5,1\n")
     out = tmp_path / "eval"
-    s = project.evaluate(d, out_dir=out, n_seeds=4, progress=False, plots=True, n_radii=3,
+    s = project.evaluate(d, out_dir=out, progress=False, plots=True, **SMALL,
                          task_functions={"hammering_nail": ReachTask()})
     assert set(s) >= {"overall", "tasks", "baselines"}
     m = s["tasks"]["hammering_nail"]
@@ -254,12 +256,12 @@ def test_dataset_and_evaluate_resume(tmp_path):
     stamps = [f.stat().st_mtime_ns for f in files]
     paths = [d / "clouds" / "long.ply", d / "clouds" / "short.ply"]
     tf = ReachTask()
-    project.project_dataset(paths, [tf], [0.5, 0.5], tmp_path / "ds", n_seeds=4, n_radii=3, progress=False)
+    project.project_dataset(paths, [tf], [0.5, 0.5], tmp_path / "ds", progress=False, **SMALL)
     st = [f.stat().st_mtime_ns for f in sorted((tmp_path / "ds").glob("*.json"))]
-    project.project_dataset(paths, [tf], [0.5, 0.5], tmp_path / "ds", n_seeds=4, n_radii=3, progress=False)
+    project.project_dataset(paths, [tf], [0.5, 0.5], tmp_path / "ds", progress=False, **SMALL)
     assert st == [f.stat().st_mtime_ns for f in sorted((tmp_path / "ds").glob("*.json"))]
     assert len(files) == 2 and len(stamps) == 2
     # a changed task function (retrained, new thresholds: a new fingerprint) is not served from the cache
     tf.fingerprint = lambda: "retrained"
-    project.project_dataset(paths, [tf], [0.5, 0.5], tmp_path / "ds", n_seeds=4, n_radii=3, progress=False)
+    project.project_dataset(paths, [tf], [0.5, 0.5], tmp_path / "ds", progress=False, **SMALL)
     assert all(a != b for a, b in zip(st, [f.stat().st_mtime_ns for f in sorted((tmp_path / "ds").glob("*.json"))]))

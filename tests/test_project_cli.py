@@ -14,7 +14,7 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 def test_demo_assesses_the_built_in_hammer(tmp_path):
     """The README's main job (fewer seeds): a category, regions on the cloud, a rigid pose, files."""
     js, png = tmp_path / "demo.json", tmp_path / "demo.png"
-    rc, out, err = _run(["demo", "--task", "hammering_nail", "--seeds", "4", "--json", js, "--png", png])
+    rc, out, err = _run(["demo", "--task", "hammering_nail", "--seeds", "3", "--json", js, "--png", png])
     assert rc == 0, err
     (r,) = json.loads(js.read_text())["results"]
     assert r["task"] == "hammering_nail" and r["category"] in (1, 2, 3, 4) and f"category {r['category']}" in out
