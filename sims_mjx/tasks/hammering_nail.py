@@ -75,8 +75,6 @@ _TOOL_BITS, _NAIL_BITS = 1, 2
 NAIL_TOP_WORLD = np.array([TABLE_X, 0.0, TABLE_TOP + NAIL_TOP])
 
 
-
-
 def striking_point(tool: ToolGeometry) -> np.ndarray:
     """``(3,)`` task-frame centre of the action part's +z face (m, grasp centre = origin)."""
     return tool.action_centre + tool.action_axes[:, 2] * tool.action_scale[2]
@@ -125,7 +123,6 @@ def build_spec(tool: ToolGeometry, perturbation: np.ndarray) -> mujoco.MjSpec:
     act = spec.add_actuator(name="elbow_torque", target="elbow", trntype=mujoco.mjtTrn.mjTRN_JOINT)
     act.set_to_motor()
     return spec
-
 
 
 def _swing(model: mujoco.MjModel, until: float = math.inf) -> tuple[np.ndarray, np.ndarray]:

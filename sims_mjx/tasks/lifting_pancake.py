@@ -89,9 +89,6 @@ PANCAKE_FRONT = -(PANCAKE_RING_R + PANCAKE_R)  # x of the pancake's front edge
 STOP_FACE_X = SUPPORT_HALF[0]
 
 
-
-
-
 def _geom_corners(tool: ToolGeometry, R: np.ndarray, part: int | None) -> np.ndarray:
     """Corners of the active geoms' boxes (capsules as their bounding boxes), rotated by ``R``."""
     pts = []
@@ -125,6 +122,12 @@ def slide_distance() -> float:
 def lift_speed(mass: float) -> float:
     """Lift speed (m/s): ``0.25 sqrt(0.2 / m)``, clamped to :data:`LIFT_SPEED_RANGE`."""
     return float(np.clip(0.25 * np.sqrt(0.2 / max(mass, 1e-6)), *LIFT_SPEED_RANGE))
+
+
+def _schedule(mass: float) -> tuple[float, float]:
+    """``(t_slide s, lift speed m/s)`` of a tool of ``mass`` kg: what :func:`controls` and
+    :func:`run_steps` both time the run by."""
+    return slide_distance() / SLIDE_SPEED, lift_speed(mass)
 
 
 def build_spec(tool: ToolGeometry, perturbation: np.ndarray) -> mujoco.MjSpec:
@@ -194,10 +197,8 @@ def controls(model: mujoco.MjModel) -> np.ndarray:
     """
     mass = float(model.body("tool").mass[0])
     m_moving = float(model.body_subtreemass[model.body("elbow_z").id])
-    dist = slide_distance()
     t = TIMESTEP * np.arange(1, N_STEPS + 1)
-    t_slide = dist / SLIDE_SPEED
-    v = lift_speed(mass)
+    t_slide, v = _schedule(mass)
     x = np.minimum(t, t_slide) * SLIDE_SPEED
     z = np.clip(t - t_slide, 0.0, LIFT_HEIGHT / v) * v
     z = z + m_moving * (-GRAVITY) / SERVO_KP
@@ -211,8 +212,8 @@ def run_steps(model: mujoco.MjModel) -> int:
     Scene v2 measured every tool at ``N_STEPS``, i.e. a light tool (fast lift) held the
     pancake up to 3.5 s instead of :data:`HOLD_S`.
     """
-    mass = float(model.body("tool").mass[0])
-    t_end = slide_distance() / SLIDE_SPEED + LIFT_HEIGHT / lift_speed(mass) + HOLD_S
+    t_slide, v = _schedule(float(model.body("tool").mass[0]))
+    t_end = t_slide + LIFT_HEIGHT / v + HOLD_S
     n = int(np.ceil(t_end / TIMESTEP / RECORD_EVERY - 1e-9)) * RECORD_EVERY
     return min(N_STEPS, n)
 
