@@ -21,7 +21,7 @@ import numpy as np
 import optax
 
 import ptool_jax as pt
-from ptool_jax._fit import _pairwise_sq
+from ptool_jax._nearest import pairwise_sq as _pairwise_sq
 from ptool_jax._sampling import _sample_points
 
 from ._candidates import SCORE_GRID

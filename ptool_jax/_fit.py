@@ -37,6 +37,7 @@ import numpy as np
 
 from ._deform import unbend, untaper
 from ._lm import _weighted_median, lm_minimise
+from ._nearest import nearest
 from ._rotation import matrix_to_euler_zyz, rot_z, rotvec_to_matrix
 from ._sampling import _sample_points, _sample_points_normals
 from ._superquadric import (SUPERELLIPSOID, SUPERPARABOLOID, Superquadric, inside_outside_canonical,
@@ -255,21 +256,11 @@ def _truncate_rim(x: jax.Array, R0: jax.Array, q: jax.Array, w: jax.Array) -> ja
 # ----------------------------------------------------------------------------- scoring
 
 
-#: Squared distance added to masked rows so a min ignores them (float32-safe, >> any real one).
-_FAR = 1e30
-
-
-def _pairwise_sq(P: jax.Array, S: jax.Array) -> jax.Array:
-    """``(N, K)`` squared distances between the rows of ``P`` and ``S`` (one matrix product)."""
-    return jnp.maximum(jnp.sum(P * P, 1)[:, None] + jnp.sum(S * S, 1)[None, :] - 2.0 * P @ S.T, 0.0)
-
-
-def _symmetric_from(d2: jax.Array, p_to_s: jax.Array, w: jax.Array) -> jax.Array:
-    """``D(P,S) + D(S,P)`` over the points with ``w > 0``, from the squared distance matrix
-    ``d2`` ``(N, K)`` and each point's distance to its nearest sample ``p_to_s`` ``(N,)``."""
-    # an additive mask (not a broadcast where, which XLA CPU materialises: 3x slower, measured)
-    s_to_p = jnp.sqrt(jnp.min(d2 + jnp.where(w > 0, 0.0, _FAR)[:, None], axis=0))
-    return _mean_over(p_to_s, w) + jnp.mean(s_to_p)
+def _symmetric_from(p_to_s: jax.Array, s_to_p2: jax.Array, w: jax.Array) -> jax.Array:
+    """``D(P,S) + D(S,P)`` from each point's distance to its nearest sample ``p_to_s`` ``(N,)``
+    (averaged over the points with ``w > 0``) and each sample's squared distance to its
+    nearest such point ``s_to_p2`` ``(K,)`` (:func:`nearest` with the column mask ``w``)."""
+    return _mean_over(p_to_s, w) + jnp.mean(jnp.sqrt(s_to_p2))
 
 
 def _mean_over(v: jax.Array, w: jax.Array) -> jax.Array:
@@ -284,14 +275,8 @@ def symmetric_distance(P: jax.Array, mask: jax.Array, S: jax.Array) -> jax.Array
       P: ``(N, 3)`` cloud; ``mask`` ``(N,)`` marks its valid points.
       S: ``(K, 3)`` surface sample.
     """
-    d2 = _pairwise_sq(P, S)
-    return _symmetric_from(d2, jnp.sqrt(jnp.min(d2, axis=1)), mask)
-
-
-def _selection_from(d2: jax.Array, p_to_s: jax.Array, w: jax.Array, select: str) -> jax.Array:
-    """The score that chooses among fits (``select`` of :class:`FitConfig`, static) over the
-    points with ``w > 0``: ``D(P,S) + D(S,P)``, or with ``"points"`` only ``D(P,S)``."""
-    return _mean_over(p_to_s, w) if select == "points" else _symmetric_from(d2, p_to_s, w)
+    row, _, (col,) = nearest(P, S, [mask])
+    return _symmetric_from(jnp.sqrt(row), col, mask)
 
 
 #: The tangential offset from its nearest sample that :func:`_to_sample_planes` takes as lying on
@@ -317,18 +302,17 @@ def _to_sample_planes(P: jax.Array, j: jax.Array, S: jax.Array, N: jax.Array, sp
 def _scores(P: jax.Array, mask: jax.Array, inliers: jax.Array, S: jax.Array,
             select: str = "symmetric", normals: jax.Array | None = None,
             spacing: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
-    """:func:`symmetric_distance` on all valid points, and the selection score
-    (:func:`_selection_from`) on the ``inliers`` only, from one distance matrix. With
-    ``"points"`` the selection score is the mean of :func:`_to_sample_planes` (``normals``
-    and ``spacing`` of the sample ``S`` needed)."""
-    d2 = _pairwise_sq(P, S)
+    """:func:`symmetric_distance` on all valid points, and the selection score on the
+    ``inliers`` only (``select`` of :class:`FitConfig`: ``D(P,S) + D(S,P)``, or with
+    ``"points"`` the mean of :func:`_to_sample_planes`, ``normals`` and ``spacing`` of the
+    sample ``S`` needed), from one blocked pass over the distances (:func:`nearest`)."""
     if select == "points":
-        # one pass over d2 gives the nearest sample's index and (the same value as min) its distance
-        j = jnp.argmin(d2, axis=1)
-        p_to_s = jnp.sqrt(jnp.take_along_axis(d2, j[:, None], axis=1)[:, 0])
-        return _symmetric_from(d2, p_to_s, mask), _mean_over(_to_sample_planes(P, j, S, normals, spacing), inliers)
-    p_to_s = jnp.sqrt(jnp.min(d2, axis=1))
-    return _symmetric_from(d2, p_to_s, mask), _selection_from(d2, p_to_s, inliers, select)
+        row, j, (col,) = nearest(P, S, [mask], argmin=True)
+        return (_symmetric_from(jnp.sqrt(row), col, mask),
+                _mean_over(_to_sample_planes(P, j, S, normals, spacing), inliers))
+    row, _, (col, col_in) = nearest(P, S, [mask, inliers])
+    p_to_s = jnp.sqrt(row)
+    return _symmetric_from(p_to_s, col, mask), _symmetric_from(p_to_s, col_in, inliers)
 
 
 def _rim_side(q: jax.Array, w: jax.Array, k: jax.Array) -> jax.Array:
@@ -372,10 +356,9 @@ def _sparse_point_filter(points: jax.Array, mask: jax.Array, factor: float = 3.0
     """Mask of points whose nearest neighbour is closer than ``factor`` x the median
     nearest-neighbour distance: drops isolated outliers and keeps the surface points
     of a reasonably sampled cloud (a cheap statistical outlier filter, once per cloud)."""
-    d2 = _pairwise_sq(points, points)
-    n = points.shape[0]
-    d2 = d2 + jnp.where(mask > 0, 0.0, _FAR)[None, :] + _FAR * jnp.eye(n, dtype=d2.dtype)
-    nn = jnp.sqrt(jnp.min(d2, axis=1))
+    # masked points moved far away: never a point's nearest neighbour
+    others = jnp.where(mask[:, None] > 0, points, jnp.asarray(1e15, points.dtype))
+    nn = jnp.sqrt(nearest(points, others, exclude_self=True)[0])
     valid = mask > 0
     med = _masked_quantile(nn, valid, 0.5)
     return (valid & (nn <= factor * med)).astype(points.dtype)
@@ -595,8 +578,9 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
         def one_start(x, R, k):
             S = _sample_points(_to_sq(x, R, kind, eye, zero, one), k, m, COARSE_SCORE_GRID,
                                "paraboloid" if kind == SUPERPARABOLOID else "plain")
-            d2 = _pairwise_sq(q_lm, S)
-            return _selection_from(d2, jnp.sqrt(jnp.min(d2, axis=1)), w_lm, config.select)
+            row, _, cols = nearest(q_lm, S, [] if config.select == "points" else [w_lm])
+            p_to_s = jnp.sqrt(row)
+            return _mean_over(p_to_s, w_lm) if config.select == "points" else _symmetric_from(p_to_s, cols[0], w_lm)
 
         return jax.lax.map(lambda a: one_start(*a), (xs, Rs, jax.random.split(key, xs.shape[0])))
 

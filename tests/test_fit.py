@@ -218,7 +218,8 @@ def test_distance_to_sample_planes_has_no_sampling_floor():
     3 mm out along the normal is 3 mm away; a far point is within a patch radius of its
     nearest-sample distance (an open rim's plane does not extend). The sampler's area is the
     surface's (a sphere's 4 pi r^2)."""
-    from ptool_jax._fit import PATCH_RADIUS, SCORE_GRID, _pairwise_sq, _to_sample_planes
+    from ptool_jax._fit import PATCH_RADIUS, SCORE_GRID, _to_sample_planes
+    from ptool_jax._nearest import pairwise_sq as _pairwise_sq
     from ptool_jax._sampling import _sample_points_normals
 
     r = 0.04

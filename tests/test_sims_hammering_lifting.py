@@ -113,3 +113,28 @@ def test_lifting_run_ends_a_hold_after_its_own_lift(monkeypatch):
         t = n // L.RECORD_EVERY + 1
         expect = L.measure(m, full.qpos[j, :t], full.qvel[j, :t], full.sensordata[j, :t])
         assert not expect.failed and r.runs[j, 0] == expect.output, (j, r.runs[j, 0], expect)
+
+
+#: A ToolWeb reference p-tool of spoon_12 (50 g) that drops the pancake off the support.
+DROPPING_SPOON = np.array([0.0239, 0.0091, 0.0016, 0.1942, 1.341, 0.0, 0.0, 0.0, 0.0, 0.0016, 0.0032, 0.0479, 0.1039,
+                           0.1, -0.0623, -0.2152, 0.0, 0.0, -0.0741, 0.0001, 0.0005, -0.0023, -1.5668, 3.1399, 0.0502])
+
+
+def test_a_dropped_pancake_is_scored_zero_not_a_blow_up():
+    """Scene v4: the scene has no floor, so a dropped pancake falls on; past 1 m that read
+    as a blow-up (14 of the 1564 reference p-tools failed so). A fall is a result, scored
+    0; a pancake flung a metre sideways or up still fails."""
+    import sims_mjx._simulate as S
+    from sims_mjx import tool_geometry
+    from sims_mjx._engines import run_models
+
+    m = S._compile(L, tool_geometry(DROPPING_SPOON, L.NAME), np.zeros(6))
+    n = S.run_steps(L, m)
+    tr = run_models([m], L.controls(m)[None, :n], n, L.RECORD_EVERY, "mujoco")
+    z = tr.sensordata[0, :, 2]  # the centre sphere's height
+    assert z.min() < z[0] - 1.0  # the case this test is about: it fell more than BLOWUP_DIST
+    ms = L.measure(m, tr.qpos[0], tr.qvel[0], tr.sensordata[0])
+    assert not ms.failed and ms.output == 0.0, ms
+    flung = tr.sensordata[0].copy()
+    flung[-1, 0::3][:L.PANCAKE_N_RING + 1] += 1.5  # every sphere 1.5 m along x at the end
+    assert L.measure(m, tr.qpos[0], tr.qvel[0], flung).reason == "blow-up"

@@ -168,6 +168,30 @@ def test_light_tools_do_not_blow_up(monkeypatch, armature):
         assert ms.failed and ms.reason == "blow-up"
 
 
+#: The ToolWeb reference p-tool of plate_1 (one 45 x 45 x 3 cm superparaboloid, 246 g).
+PLATE = np.array([0.223, 0.2235, 0.0167, 0.1, 1.0, 0.0, 0.0, 0.0, -1.0, 0.223, 0.2235, 0.0167, 0.1, 1.0,
+                  0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.2462])
+
+
+def test_a_plate_rolling_away_like_a_wheel_is_scored_not_a_blow_up():
+    """Spun about its diameter, a plate rolls off on its rim, well past the dough and 3 m
+    within the run, at a few m/s: a result (it flattens little), not a blow-up (scene v4;
+    until v3 a 3 m travel limit failed 55 of the 1564 reference p-tools this way)."""
+    m = rolling_dough.build_spec(tool_geometry(PLATE, "rolling_dough")).compile()
+    every = rolling_dough.RECORD_EVERY
+    tr = run_models([m], rolling_dough.controls(m)[None], rolling_dough.N_STEPS, every, "mujoco")
+    j = m.joint(rolling_dough._TOOL_JOINT)
+    pa, va = j.qposadr[0], j.dofadr[0]
+    travel = np.linalg.norm(tr.qpos[0, :, pa:pa + 3] - tr.qpos[0, 0, pa:pa + 3], axis=1)
+    speed = np.linalg.norm(tr.qvel[0, :, va:va + 3], axis=1)
+    assert travel.max() > 3.0 and speed.max() < 10.0  # the case this test is about
+    ms = rolling_dough.measure(m, tr.qpos[0], tr.qvel[0], tr.sensordata[0])
+    assert not ms.failed, ms.reason
+    assert 0.0 <= ms.output < rolling_dough.THRESHOLDS[0]
+    r = simulate(PLATE[None], "rolling_dough", engine="mujoco", runs=3)
+    assert not r.failed[0] and r.category[0] >= 1
+
+
 # ----------------------------------------------------------------------------- structure
 
 

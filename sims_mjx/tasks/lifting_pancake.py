@@ -20,8 +20,9 @@ on its last record. ``N_STEPS`` is the longest run (the slowest lift).
 Output: a plane fitted (least squares) to the 12 ring spheres; ``s_angle = 1 +
 tilt/(pi/2)``, ``s_n = 2 - (ring spheres within 10 mm of the plane)/12``,
 ``penalty = max(1, |z_ring - (z_ring_0 + 0.15)| / 0.04)``; score =
-``max(0, 4 - s_n s_angle penalty)``. Failure: NaN, blow-up, or the pancake never
-moved (no contact).
+``max(0, 4 - s_n s_angle penalty)``. Failure: NaN, blow-up (the pancake flung
+``BLOWUP_DIST`` sideways or up; one that fell off the support is scored), or the
+pancake never moved (no contact).
 
 Collisions: tool <-> pancake, tool <-> stop box, pancake <-> supports (bits below).
 """
@@ -47,7 +48,8 @@ RECORD_EVERY = 20
 #: Bumped when the scene or the measurement changes (labels of another version are not resumed).
 #: 2: the hinge limit is 0.8 rad as meant (it compiled as 0.8 degrees: a rigid pancake).
 #: 3: a run ends :data:`HOLD_S` after the lift (:func:`run_steps`), not at ``N_STEPS``.
-SCENE_VERSION = 3
+#: 4: a pancake that fell off (down past the support: there is no floor) is scored, not a blow-up.
+SCENE_VERSION = 4
 #: Provisional category thresholds (score in [0, 3]); original 0.565 / 2 / 2.6468. Calibrated later.
 THRESHOLDS = (0.565, 2.0, 2.6468)
 
@@ -79,7 +81,11 @@ HOLD_S = 1.0  # s
 SERVO_KP = 20000.0  # N/m
 SLIDE_ARMATURE = 0.5  # kg, the robot's own moving mass (keeps the servo stable for light tools)
 NEAR_PLANE = 0.01  # m
-BLOWUP_DIST = 1.0  # m from the start
+#: m from the start, sideways or up (:func:`measure`): a pancake flung that far blew up. One
+#: that fell (down: the scene has no floor) was dropped, a result the score rates 0: until
+#: scene version 4 the fall read as a blow-up, which failed 14 of the 1564 reference
+#: p-tools (spoons and bottles that dropped the pancake in all 3 runs).
+BLOWUP_DIST = 1.0
 MIN_MOTION = 0.002  # m the pancake must move at some point, else 'no contact'
 _TOOL, _PANCAKE, _SUPPORT, _STOP = 1, 2, 4, 8
 
@@ -236,10 +242,11 @@ def measure(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, sensordat
     if not (np.all(np.isfinite(qpos)) and np.all(np.isfinite(qvel)) and np.all(np.isfinite(sensordata))):
         return Measurement(float("nan"), True, "nan")
     pos = sensordata[:, : 3 * (PANCAKE_N_RING + 1)].reshape(len(sensordata), PANCAKE_N_RING + 1, 3)
-    disp = np.linalg.norm(pos - pos[:1], axis=2)
-    if disp.max() > BLOWUP_DIST:
+    d = pos - pos[:1]
+    d[..., 2] = np.maximum(d[..., 2], 0.0)  # a fall is not a blow-up
+    if np.linalg.norm(d, axis=2).max() > BLOWUP_DIST:
         return Measurement(float("nan"), True, "blow-up")
-    if disp.max() < MIN_MOTION:
+    if np.linalg.norm(pos - pos[:1], axis=2).max() < MIN_MOTION:
         return Measurement(float("nan"), True, "no contact")
     ring = pos[-1, 1:]
     return Measurement(score(ring, float(pos[0, 1:, 2].mean())), False, "")

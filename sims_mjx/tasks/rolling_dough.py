@@ -111,8 +111,13 @@ STEADY_KV = 20.0
 FREE_ARMATURE = 1e-5
 PUSH_FORCE = 100.0  # N, downwards
 CONTACT_DEPTH = 0.0005  # m, an element pushed this far was touched
-BLOWUP_DISTANCE = 3.0  # m from the start
 BLOWUP_SPEED = 30.0  # m/s
+#: m from the start: as far as a tool can get in a run without passing ``BLOWUP_SPEED``
+#: (so the speed decides). 3 m until scene version 4, which a wide flat tool (a plate, a
+#: pan) rolling away on its rim like a wheel, at 3-4 m/s, passes within the run: 55 of the
+#: 1564 reference p-tools (all 3 runs) read as blow-ups and 10 ToolWeb tools had no
+#: score, while none of them was near the speed limit.
+BLOWUP_DISTANCE = BLOWUP_SPEED * N_STEPS * TIMESTEP
 #: Newton iterations (and line-search iterations). The tool's first landing (the 100 N
 #: push drives a 40 g fork into the table at ~5 m/s within 2 steps) needs 5-6 Newton
 #: iterations; capped at 4, the unconverged solve depended on each engine's solver
@@ -128,8 +133,8 @@ LS_ITERATIONS = 6
 #: faster (single thread). MJX accepts the flag and ignores it.
 SLEEP_TOLERANCE = 1e-4
 #: Bumped when the scene or the measurement changes (labels of another version are not resumed).
-#: 2: ``SOLVER_ITERATIONS`` 4 -> 10. 3: sleeping (``SLEEP_TOLERANCE``).
-SCENE_VERSION = 3
+#: 2: ``SOLVER_ITERATIONS`` 4 -> 10. 3: sleeping (``SLEEP_TOLERANCE``). 4: ``BLOWUP_DISTANCE`` 3 -> 60 m.
+SCENE_VERSION = 4
 REFERENCE_COUNT = 100  # the original's element count (sum of squares -> count * variance)
 
 # MuJoCo collision bits: the tool has contype TOOL_BIT, the world/objects conaffinity TOOL_BIT.

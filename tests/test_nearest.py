@@ -1,0 +1,38 @@
+"""The blocked nearest-neighbour reductions equal the ones of the whole distance matrix."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ptool_jax._nearest import BLOCK, FAR, nearest, pairwise_sq
+
+
+@pytest.mark.parametrize("K", [BLOCK // 2, 3 * BLOCK, 3 * BLOCK + 37])  # one block, whole blocks, padded
+@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
+def test_blocked_minima_equal_those_of_the_full_matrix(K, dtype):
+    rng = np.random.default_rng(K)
+    P = jnp.asarray(rng.normal(size=(450, 3)), dtype)
+    S = jnp.asarray(rng.normal(size=(K, 3)), dtype)
+    w1 = jnp.asarray(rng.random(450) < 0.8, dtype)
+    w2 = jnp.zeros(450, dtype).at[7].set(1.0)  # a single valid point: every sample's nearest
+    row, j, (c1, c2) = jax.jit(lambda P, S, a, b: nearest(P, S, [a, b], argmin=True))(P, S, w1, w2)
+    d2 = np.asarray(pairwise_sq(P, S))
+    # |p|^2 + |s|^2 - 2 p.s rounds to a few eps of |p|^2 (~10 here), fused or not
+    tol = dict(rtol=1e-6, atol=100 * float(jnp.finfo(dtype).eps))
+    np.testing.assert_allclose(row, d2.min(1), **tol)
+    np.testing.assert_allclose(d2[np.arange(450), np.asarray(j)], d2.min(1), **tol)  # an index of the minimum
+    np.testing.assert_allclose(c1, d2[np.asarray(w1) > 0].min(0), **tol)
+    np.testing.assert_allclose(c2, d2[7], **tol)
+    assert row.shape == (450,) and c1.shape == (K,)
+
+
+def test_exclude_self_is_the_nearest_other_point():
+    rng = np.random.default_rng(0)
+    P = jnp.asarray(rng.normal(size=(3 * BLOCK + 11, 3)))
+    row = nearest(P, P, exclude_self=True)[0]
+    d2 = np.asarray(pairwise_sq(P, P)) + np.diag(np.full(P.shape[0], FAR))
+    np.testing.assert_allclose(row, d2.min(1), rtol=1e-9)
+    assert np.all(np.asarray(row) > 0)  # without the exclusion each point would be its own nearest (0)
