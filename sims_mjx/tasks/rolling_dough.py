@@ -37,7 +37,8 @@ end, ``score = clip(10 - 1000 * ((mean(h) - 0.003) + 100 * var(h)), 0, 10)`` (th
 original's formula, ``sum`` over its 100 elements written as ``100 * var`` so it does
 not depend on the grid size): 10 = flattened, ~2.2 untouched. A run fails on NaN or an
 auto-reset (the clock sensor goes back), on a
-blow-up (tool beyond ``BLOWUP_DISTANCE`` or faster than ``BLOWUP_SPEED``), or when no
+blow-up (tool faster than ``BLOWUP_SPEED``, or further between two records than it
+allows), or when no
 element moved by ``CONTACT_DEPTH`` ("no contact").
 """
 
@@ -112,12 +113,13 @@ FREE_ARMATURE = 1e-5
 PUSH_FORCE = 100.0  # N, downwards
 CONTACT_DEPTH = 0.0005  # m, an element pushed this far was touched
 BLOWUP_SPEED = 30.0  # m/s
-#: m from the start: as far as a tool can get in a run without passing ``BLOWUP_SPEED``
-#: (so the speed decides). 3 m until scene version 4, which a wide flat tool (a plate, a
-#: pan) rolling away on its rim like a wheel, at 3-4 m/s, passes within the run: 55 of the
-#: 1564 reference p-tools (all 3 runs) read as blow-ups and 10 ToolWeb tools had no
-#: score, while none of them was near the speed limit.
-BLOWUP_DISTANCE = BLOWUP_SPEED * N_STEPS * TIMESTEP
+#: m between two records (``RECORD_EVERY`` steps apart): more than ``BLOWUP_SPEED`` allows
+#: is a blow-up (a jump the recorded velocities may miss). Until scene version 4 the limit
+#: was 3 m of travel from the start, which a wide flat tool (a plate, a pan) rolling away
+#: on its rim like a wheel, at 3-4 m/s, passes within the run: 55 of the 1564 reference
+#: p-tools (all 3 runs) read as blow-ups and 10 ToolWeb tools had no score, while none of
+#: them was near the speed limit.
+BLOWUP_STEP = BLOWUP_SPEED * RECORD_EVERY * TIMESTEP
 #: Newton iterations (and line-search iterations). The tool's first landing (the 100 N
 #: push drives a 40 g fork into the table at ~5 m/s within 2 steps) needs 5-6 Newton
 #: iterations; capped at 4, the unconverged solve depended on each engine's solver
@@ -133,7 +135,8 @@ LS_ITERATIONS = 6
 #: faster (single thread). MJX accepts the flag and ignores it.
 SLEEP_TOLERANCE = 1e-4
 #: Bumped when the scene or the measurement changes (labels of another version are not resumed).
-#: 2: ``SOLVER_ITERATIONS`` 4 -> 10. 3: sleeping (``SLEEP_TOLERANCE``). 4: ``BLOWUP_DISTANCE`` 3 -> 60 m.
+#: 2: ``SOLVER_ITERATIONS`` 4 -> 10. 3: sleeping (``SLEEP_TOLERANCE``). 4: a blow-up is a
+#: record-to-record jump beyond ``BLOWUP_SPEED`` (was 3 m of travel from the start).
 SCENE_VERSION = 4
 REFERENCE_COUNT = 100  # the original's element count (sum of squares -> count * variance)
 
@@ -297,9 +300,9 @@ def measure(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, sensordat
         return Measurement(float("nan"), True, "nan")
     fj = model.joint(_TOOL_JOINT)
     pa, va = fj.qposadr[0], fj.dofadr[0]
-    travel = np.linalg.norm(qpos[:, pa:pa + 3] - qpos[0, pa:pa + 3], axis=1)
+    step = np.linalg.norm(np.diff(qpos[:, pa:pa + 3], axis=0), axis=1)
     speed = np.linalg.norm(qvel[:, va:va + 3], axis=1)
-    if travel.max() > BLOWUP_DISTANCE or speed.max() > BLOWUP_SPEED:
+    if step.max(initial=0.0) > BLOWUP_STEP or speed.max() > BLOWUP_SPEED:
         return Measurement(float("nan"), True, "blow-up")
     adr = _dough_qposadr(model)
     q = qpos[:, adr]  # (T, n) m, element offset from its start
