@@ -36,9 +36,8 @@ Measurement: heights ``h_i`` (m) of the element tops above the flattened level a
 end, ``score = clip(10 - 1000 * ((mean(h) - 0.003) + 100 * var(h)), 0, 10)`` (the
 original's formula, ``sum`` over its 100 elements written as ``100 * var`` so it does
 not depend on the grid size): 10 = flattened, ~2.2 untouched. A run fails on NaN or an
-auto-reset (the clock sensor goes back), on a
-blow-up (tool faster than ``BLOWUP_SPEED``, or further between two records than it
-allows), or when no
+auto-reset (the clock sensor goes back), on a blow-up (the tool faster than
+``BLOWUP_SPEED``, or further between two records than that speed allows), or when no
 element moved by ``CONTACT_DEPTH`` ("no contact").
 """
 
