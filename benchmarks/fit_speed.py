@@ -60,13 +60,6 @@ def make_clouds(n: int, n_points: int, seed: int) -> list[np.ndarray]:
     return out
 
 
-def block_size(B: int, workers: int) -> int:
-    """The block size ``fit_superquadrics`` will use (mirrors its rule; for the report only)."""
-    per_worker = -(-B // workers)
-    sizes = pt._fit.BLOCK_SIZES
-    return max([b for b in sizes if b <= per_worker] or [sizes[0]])
-
-
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="tiny smoke run: batches 1,6; scipy on 5 clouds")
@@ -105,7 +98,7 @@ def main(argv=None) -> dict:
         sub = np.asarray(res.subfit)
         ptool[str(B)] = {
             "batch": B,
-            "block_size": block_size(B, workers),
+            "block_size": pt._fit._block_size(B, workers),
             "fits_per_s": B / best,
             "fits_per_s_per_core": B / best / workers,
             "ms_per_fit": 1000.0 * best / B,

@@ -37,7 +37,7 @@ import numpy as np
 
 from ._deform import unbend, untaper
 from ._lm import _weighted_median, lm_minimise
-from ._nearest import nearest
+from ._nearest import FAR_POINT, nearest
 from ._rotation import matrix_to_euler_zyz, rot_z, rotvec_to_matrix
 from ._sampling import _sample_points, _sample_points_normals
 from ._superquadric import (SUPERELLIPSOID, SUPERPARABOLOID, Superquadric, inside_outside_canonical,
@@ -357,7 +357,7 @@ def _sparse_point_filter(points: jax.Array, mask: jax.Array, factor: float = 3.0
     nearest-neighbour distance: drops isolated outliers and keeps the surface points
     of a reasonably sampled cloud (a cheap statistical outlier filter, once per cloud)."""
     # masked points moved far away: never a point's nearest neighbour
-    others = jnp.where(mask[:, None] > 0, points, jnp.asarray(1e15, points.dtype))
+    others = jnp.where(mask[:, None] > 0, points, jnp.asarray(FAR_POINT, points.dtype))
     nn = jnp.sqrt(nearest(points, others, exclude_self=True)[0])
     valid = mask > 0
     med = _masked_quantile(nn, valid, 0.5)
@@ -768,6 +768,12 @@ def _workers() -> int:
 BLOCK_SIZES = (4, 16)
 
 
+def _block_size(n_clouds: int, workers: int) -> int:
+    """Clouds per compiled call for a batch of ``n_clouds`` on ``workers`` cores (:data:`BLOCK_SIZES`)."""
+    per_worker = -(-n_clouds // workers)
+    return max([b for b in BLOCK_SIZES if b <= per_worker] or [BLOCK_SIZES[0]])
+
+
 def fit_superquadrics(
     clouds: Sequence[np.ndarray],
     key: jax.Array | int = 0,
@@ -809,8 +815,7 @@ def fit_superquadrics(
     P = np.concatenate([p for p, _ in PM])
     M = np.concatenate([m for _, m in PM])
     workers = workers or _workers()
-    per_worker = -(-B // workers)
-    block = max([b for b in BLOCK_SIZES if b <= per_worker] or [BLOCK_SIZES[0]])
+    block = _block_size(B, workers)
     n_blocks = -(-B // block)
     pad = n_blocks * block - B
     P = np.concatenate([P, np.repeat(P[:1], pad, 0)])

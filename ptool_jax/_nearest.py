@@ -17,10 +17,13 @@ from typing import Sequence
 import jax
 import jax.numpy as jnp
 
-__all__ = ["FAR", "BLOCK", "pairwise_sq", "nearest"]
+__all__ = ["FAR", "FAR_POINT", "BLOCK", "pairwise_sq", "nearest"]
 
 #: Squared distance added to masked entries so a min ignores them (float32-safe, >> any real one).
 FAR = 1e30
+#: A coordinate (m) for points that must never be anyone's nearest: its squared distances
+#: (~3e30) stay finite in float32.
+FAR_POINT = 1e15
 #: Sample columns per block: 1000 x 200 float32 distances are 0.8 MB.
 BLOCK = 200
 
@@ -49,7 +52,7 @@ def nearest(P: jax.Array, S: jax.Array, col_masks: Sequence[jax.Array] = (), *, 
     nb = -(-K // bs)
     pad = nb * bs - K
     # padding samples far away: never a point's nearest, their column minima dropped
-    Sp = jnp.concatenate([S, jnp.full((pad, S.shape[1]), 1e15, S.dtype)]) if pad else S
+    Sp = jnp.concatenate([S, jnp.full((pad, S.shape[1]), FAR_POINT, S.dtype)]) if pad else S
     pn = jnp.sum(P * P, 1)
     # additive masks (not a broadcast where, which XLA CPU materialises: 3x slower, measured)
     adds = [jnp.where(w > 0, 0.0, FAR).astype(P.dtype)[:, None] for w in col_masks]

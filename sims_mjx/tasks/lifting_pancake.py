@@ -243,10 +243,11 @@ def measure(model: mujoco.MjModel, qpos: np.ndarray, qvel: np.ndarray, sensordat
         return Measurement(float("nan"), True, "nan")
     pos = sensordata[:, : 3 * (PANCAKE_N_RING + 1)].reshape(len(sensordata), PANCAKE_N_RING + 1, 3)
     d = pos - pos[:1]
+    moved = np.linalg.norm(d, axis=2).max()
     d[..., 2] = np.maximum(d[..., 2], 0.0)  # a fall is not a blow-up
     if np.linalg.norm(d, axis=2).max() > BLOWUP_DIST:
         return Measurement(float("nan"), True, "blow-up")
-    if np.linalg.norm(pos - pos[:1], axis=2).max() < MIN_MOTION:
+    if moved < MIN_MOTION:
         return Measurement(float("nan"), True, "no contact")
     ring = pos[-1, 1:]
     return Measurement(score(ring, float(pos[0, 1:, 2].mean())), False, "")
