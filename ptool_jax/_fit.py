@@ -38,10 +38,11 @@ import numpy as np
 from ._deform import unbend, untaper
 from ._lm import _weighted_median, lm_minimise
 from ._nearest import FAR_POINT, nearest
+from ._residuals import (_B, _E, _K, _LOGA, _T, _W, ellipsoid_jacobian, ellipsoid_residuals, local_points,
+                         paraboloid_jacobian, paraboloid_residuals)
 from ._rotation import matrix_to_euler_zyz, rot_z, rotvec_to_matrix
 from ._sampling import _sample_points, _sample_points_normals
-from ._superquadric import (SUPERELLIPSOID, SUPERPARABOLOID, Superquadric, inside_outside_canonical,
-                            paraboloid_value_and_grad)
+from ._superquadric import SUPERELLIPSOID, SUPERPARABOLOID, Superquadric
 
 __all__ = [
     "SUBFITS",
@@ -66,9 +67,7 @@ COARSE_SCORE_GRID = (16, 32)
 #: A more complex sub-fit is chosen only if its score beats a simpler one's by more than this fraction.
 SIMPLER_WITHIN = 0.01
 
-# parameter layout of the solver (normalised PCA frame)
-_LOGA, _E, _W, _T, _K, _B = slice(0, 3), slice(3, 5), slice(5, 8), slice(8, 11), slice(11, 13), 13
-_NPAR = 14
+_NPAR = 14  # solver parameters (layout: :mod:`._residuals`; normalised PCA frame)
 
 
 class FitConfig(NamedTuple):
@@ -174,58 +173,18 @@ _PERMS = np.array(
 _FLIP = np.diag([1.0, -1.0, -1.0])  # local z -> -z (rotation by pi about local x)
 
 
-def _local_points(x: jax.Array, R0: jax.Array, q: jax.Array) -> jax.Array:
-    """Normalised PCA-frame points ``q`` ``(M, 3)`` -> SQ-local frame for parameters ``x``."""
-    R = R0 @ rotvec_to_matrix(x[_W])
-    return (q - x[_T]) @ R
-
-
 def _unpack(x: jax.Array):
     return jnp.exp(x[_LOGA]), x[_E], x[_K], x[_B]
 
 
-def _ellipsoid_residuals(
-    x: jax.Array, R0: jax.Array, q: jax.Array, variant: str = "bent_tapered", cost: str = "radial"
-) -> jax.Array:
-    """Per-point residuals of a superellipsoid fit (``variant`` and ``cost`` are static).
-
-    ``cost="solina"``: the Solina-Bajcsy residual ``sqrt(a1 a2 a3) (F^e1 - 1)`` (the
-    paper's). ``cost="radial"``: the radial Euclidean distance ``|p| (1 - F^(-e1/2))``
-    from the point to the surface along the ray through the centre (Jaklic et al.
-    2000, ch. 4), in the canonical frame. The Solina-Bajcsy residual shrinks for
-    every point as ``e1 -> 0``, so under outliers it drives fits to boxes; the
-    radial distance does not. ``variant`` skips unused deformations.
-    """
-    a, e, tp, kap = _unpack(x)
-    p = _local_points(x, R0, q)
-
-    def one(pt):
-        if variant in ("bent", "bent_tapered"):
-            pt = unbend(pt, kap)
-        if variant in ("tapered", "bent_tapered"):
-            pt = untaper(pt, tp, a[2])
-        logF = jnp.log(inside_outside_canonical(pt, a, e, SUPERELLIPSOID))
-        if cost == "solina":
-            return jnp.exp(e[0] * logF) - 1.0
-
-        return jnp.sqrt(jnp.sum(pt * pt) + 1e-12) * (1.0 - jnp.exp(-0.5 * e[0] * logF))
-
-    r = jax.vmap(one)(p)
-    return jnp.sqrt(a[0] * a[1] * a[2]) * r if cost == "solina" else r
-
-
-def _paraboloid_residuals(x: jax.Array, R0: jax.Array, q: jax.Array, rim: bool = True) -> jax.Array:
-    """Per-point Sampson distances to a superparaboloid, plus (``rim``, static) how far a
-    point lies above its rim."""
-    a, e, _, _ = _unpack(x)
-    p = _local_points(x, R0, q)
-
-    def one(pt):
-        F, g = paraboloid_value_and_grad(pt, a, e)
-        sampson = F / jnp.sqrt(jnp.sum(g * g) + 1e-12)
-        return sampson + jnp.maximum(pt[2] - a[2], 0.0) if rim else sampson
-
-    return jax.vmap(one)(p)
+def _residual_functions(variant: str, cost: str):
+    """``(residual_fn(x, R0, qT), jacobian_fn(x, R0, qT))`` of a sub-fit's LM (points ``qT``
+    ``(3, M)``, :mod:`._residuals`); ``cost`` applies to the superellipsoid variants."""
+    free = _FREE[variant]
+    if variant == "paraboloid":
+        return paraboloid_residuals, partial(paraboloid_jacobian, free=free)
+    return (partial(ellipsoid_residuals, variant=variant, cost=cost),
+            partial(ellipsoid_jacobian, free=free, variant=variant, cost=cost))
 
 
 #: Points within this many robust spreads (1.4826 MAD) of a superparaboloid's surface, or
@@ -234,7 +193,7 @@ RIM_SPREADS = 3.0
 RIM_FLOOR = 0.02
 
 
-def _truncate_rim(x: jax.Array, R0: jax.Array, q: jax.Array, w: jax.Array) -> jax.Array:
+def _truncate_rim(x: jax.Array, R0: jax.Array, qT: jax.Array, w: jax.Array) -> jax.Array:
     """Move a superparaboloid's rim to the highest data point on its surface without
     changing the surface.
 
@@ -244,8 +203,8 @@ def _truncate_rim(x: jax.Array, R0: jax.Array, q: jax.Array, w: jax.Array) -> ja
     add surface where there is no data.
     """
     a, e, _, _ = _unpack(x)
-    z = _local_points(x, R0, q)[:, 2]
-    r = jnp.abs(_paraboloid_residuals(x, R0, q, rim=False))
+    z = local_points(x, R0, qT)[2]
+    r = jnp.abs(paraboloid_residuals(x, R0, qT, rim=False))
     near = (w > 0) & (r <= jnp.maximum(RIM_SPREADS * 1.4826 * _weighted_median(r, w), RIM_FLOOR))
     zmax = jnp.max(jnp.where(near, z, -jnp.inf))
     s = jnp.clip(zmax / a[2], 0.1, 10.0)
@@ -416,26 +375,31 @@ def _limit_bending(x: jax.Array) -> jax.Array:
 EXTENT_SLACK = 1.2
 
 
-def _limit_extent(x: jax.Array, R0: jax.Array, q: jax.Array, w: jax.Array, kind: int, mode: str) -> jax.Array:
+def _limit_extent(x: jax.Array, R0: jax.Array, qT: jax.Array, w: jax.Array, variant: str, mode: str) -> jax.Array:
     """Project scales onto ``a_i <= EXTENT_SLACK * extent of the points along axis i``, in the
     SQ's canonical frame. ``mode="span"``: the extent is half the points' span (the paper's
     bound, right for segments and seeded clouds); ``"radius"``: the largest distance from
     the SQ's centre plane (allows an SQ twice the data's size, as a partial view needs).
-    For x and y of a superparaboloid it is always the largest distance from its axis."""
+    For x and y of a superparaboloid it is always the largest distance from its axis.
+    ``qT`` ``(3, M)`` are the points, ``w`` ``(M,)`` their weights, ``variant`` the sub-fit
+    (:data:`SUBFITS`; its own deformation is undone)."""
     x = _limit_bending(x)
     a, _, tp, kap = _unpack(x)
-    p = _local_points(x, R0, q)
-    if kind == SUPERELLIPSOID:
-        p = jax.vmap(lambda v: untaper(unbend(v, kap), tp, a[2]))(p)
-    hi = jnp.max(jnp.where(w[:, None] > 0, p, -jnp.inf), axis=0)
-    lo = jnp.min(jnp.where(w[:, None] > 0, p, jnp.inf), axis=0)
-    if kind == SUPERPARABOLOID or mode == "radius":
+    p = local_points(x, R0, qT)  # (3, M)
+    if variant == "bent":  # (the deformations a variant does not have are the identity)
+        p = unbend(p, kap)
+    elif variant == "tapered":
+        p = untaper(p, tp, a[2])
+    hi = jnp.max(jnp.where(w > 0, p, -jnp.inf), axis=1)
+    lo = jnp.min(jnp.where(w > 0, p, jnp.inf), axis=1)
+    paraboloid = variant == "paraboloid"
+    if paraboloid or mode == "radius":
         span = jnp.maximum(hi, -lo)
     else:
         span = 0.5 * (hi - lo)
     cap = jnp.log(jnp.maximum(EXTENT_SLACK * span, 1e-6))
     la = jnp.minimum(x[_LOGA], cap)
-    if kind == SUPERPARABOLOID:  # a3 is set from the data by _truncate_rim
+    if paraboloid:  # a3 is set from the data by _truncate_rim
         la = la.at[2].set(x[_LOGA][2])
     return x.at[_LOGA].set(la)
 
@@ -554,15 +518,17 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
     m = min(config.n_lm_points, points.shape[0])
     m0 = min(config.n_coarse_points, m)
     q_lm, w_lm = q[order[:m]], inl[order[:m]]
+    qT_lm = q_lm.T  # (3, m): the residuals work coordinate-major
     lo, hi = _bounds(dtype)
 
-    def run(x0, R0, free, resid, n_pts, n_stages, robust_from, keep=0.7):
-        kind = SUPERPARABOLOID if resid is _paraboloid_residuals else SUPERELLIPSOID
-        qq, ww = q_lm[:n_pts], w_lm[:n_pts]
+    def run(x0, R0, variant, n_pts, n_stages, robust_from, keep=0.7):
+        resid, jac = _residual_functions(variant, config.cost)
+        qq, ww = qT_lm[:, :n_pts], w_lm[:n_pts]
         st = lm_minimise(
-            lambda x: resid(x, R0, qq), x0, lo, hi, free, ww,
+            lambda x: resid(x, R0, qq), x0, lo, hi, _FREE[variant], ww,
             n_stages=n_stages, n_inner=config.n_inner, robust=config.robust, robust_from=robust_from,
-            project=lambda x: _limit_extent(x, R0, qq, ww, kind, config.extent),
+            project=lambda x: _limit_extent(x, R0, qq, ww, variant, config.extent),
+            jacobian_fn=lambda x: jac(x, R0, qq),
         )
         return st.x, _trimmed_cost(resid(st.x, R0, qq), ww, keep)
 
@@ -584,14 +550,13 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
 
         return jax.lax.map(lambda a: one_start(*a), (xs, Rs, jax.random.split(key, xs.shape[0])))
 
-    plain = partial(_ellipsoid_residuals, variant="plain", cost=config.cost)
     use = {name: name in config.subfits for name in SUBFITS}
     # coarse stage: every axis assignment, on few points; keep the best start of each kind
     R_ell = jnp.asarray(_PERMS, dtype)
-    coarse = lambda free, resid: jax.vmap(  # noqa: E731
-        lambda x0, R0: run(x0, R0, free, resid, m0, config.n_coarse_stages, 1))
+    coarse = lambda variant: jax.vmap(  # noqa: E731
+        lambda x0, R0: run(x0, R0, variant, m0, config.n_coarse_stages, 1))
     x_ell0 = jax.vmap(lambda R: _init(half, R, SUPERELLIPSOID, (1.0, 1.0)))(R_ell)
-    x_ell, _ = coarse(_FREE["plain"], plain)(x_ell0, R_ell)
+    x_ell, _ = coarse("plain")(x_ell0, R_ell)
     i_ell = jnp.argmin(coarse_score(x_ell, R_ell, SUPERELLIPSOID))
     Re = R_ell[i_ell]
     # fine stage: robust LM on more points; tapered and bent continue from the plain fit
@@ -599,7 +564,7 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
         # also from the best start's e2 dual; the lower mean squared residual wins (untrimmed:
         # a trimmed one preferred a wrong shape that fits 70% of a clean cloud, measured)
         x2, R2 = jax.tree.map(lambda u, v: jnp.stack([u, v]), (x_ell[i_ell], Re), _e2_dual(x_ell[i_ell], Re))
-        xes, ces = jax.vmap(lambda x0, R0: run(x0, R0, _FREE["plain"], plain, m, config.n_stages, 0, keep=1.0))(
+        xes, ces = jax.vmap(lambda x0, R0: run(x0, R0, "plain", m, config.n_stages, 0, keep=1.0))(
             x2, R2)
         j = jnp.argmin(ces)
         xe, Re = xes[j], R2[j]
@@ -608,7 +573,7 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
         # chosen one (from the usual one, plain partial views lost 0.94 -> 0.90)
         xf, Rf = xes[0], R2[0]
     else:
-        xe, _ = run(x_ell[i_ell], Re, _FREE["plain"], plain, m, config.n_stages, 0)
+        xe, _ = run(x_ell[i_ell], Re, "plain", m, config.n_stages, 0)
         xf, Rf = xe, Re
     rs = config.n_refine_stages
     # deformations act along the local z axis: bending starts from the plain fit turned so
@@ -618,27 +583,26 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
     Rt = Rb = Re
     if use["tapered"]:
         # tapering runs along z: try each axis of the plain fit as the tapering axis
-        tap = partial(_ellipsoid_residuals, variant="tapered", cost=config.cost)
         # (one stage from each, then the best one continues)
         xs0, Rs0 = jax.vmap(lambda k: _axis_on_z(xe, Re, k))(jnp.arange(3))
-        xts, cts = jax.vmap(lambda x0, R0: run(x0, R0, _FREE["tapered"], tap, m, 1, 0))(xs0, Rs0)
+        xts, cts = jax.vmap(lambda x0, R0: run(x0, R0, "tapered", m, 1, 0))(xs0, Rs0)
         xt, Rt = xts[jnp.argmin(cts)], Rs0[jnp.argmin(cts)]
         if rs > 1:
-            xt, _ = run(xt, Rt, _FREE["tapered"], tap, m, rs - 1, 0)
+            xt, _ = run(xt, Rt, "tapered", m, rs - 1, 0)
     if use["bent"]:
         xb0, Rb = _bend_init(xl, Rl, q_lm, w_lm)
-        xb, _ = run(xb0, Rb, _FREE["bent"], partial(_ellipsoid_residuals, variant="bent", cost=config.cost), m, rs, 0)
+        xb, _ = run(xb0, Rb, "bent", m, rs, 0)
     xp, Rp = xe, Re
     if use["paraboloid"]:
         # one start per axis, opening towards the side where the cloud is wider (the rim)
         R_par = jax.vmap(lambda R, k: jnp.where(_rim_side(q_lm, w_lm, k) > 0, R, R @ jnp.asarray(_FLIP, dtype)))(
             R_ell, jnp.array([0, 1, 2]))
         x_par0 = jax.vmap(lambda R: _init(half, R, SUPERPARABOLOID, (1.0, 1.0)))(R_par)
-        x_par, _ = coarse(_FREE["paraboloid"], _paraboloid_residuals)(x_par0, R_par)
+        x_par, _ = coarse("paraboloid")(x_par0, R_par)
         i_par = jnp.argmin(coarse_score(x_par, R_par, SUPERPARABOLOID))
         Rp = R_par[i_par]
-        xp, _ = run(x_par[i_par], Rp, _FREE["paraboloid"], _paraboloid_residuals, m, config.n_stages, 0)
-        xp = _truncate_rim(xp, Rp, q_lm, w_lm)
+        xp, _ = run(x_par[i_par], Rp, "paraboloid", m, config.n_stages, 0)
+        xp = _truncate_rim(xp, Rp, qT_lm, w_lm)
 
     xs = jnp.stack([xe, xt, xb, xp])
     Rs = jnp.stack([Re, Rt, Rb, Rp])

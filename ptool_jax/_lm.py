@@ -40,6 +40,7 @@ def lm_minimise(
     robust: bool = True,
     robust_from: int = 1,
     project: Callable[[jax.Array], jax.Array] | None = None,
+    jacobian_fn: Callable[[jax.Array], tuple[jax.Array, jax.Array]] | None = None,
 ) -> LMState:
     """Minimise ``sum_i weights_i * rho(residual_fn(x)_i)`` within box bounds.
 
@@ -55,6 +56,9 @@ def lm_minimise(
         ``robust``) each stage sets the Cauchy scale to 2.5 x the robust (MAD)
         spread of the current residuals.
       project: optional extra map applied after each clipped step (coupled bounds).
+      jacobian_fn: optional ``x (P,) -> (r (M,), Jt (F, M))``, the residuals and their
+        Jacobian, transposed, with respect to the ``F`` free parameters (in order), e.g. in
+        closed form; default: forward mode through ``residual_fn``.
     Returns:
       The final :class:`LMState`.
     """
@@ -66,16 +70,24 @@ def lm_minimise(
     def clip(x):
         return proj(jnp.clip(x, lower, upper))
 
+    def forward_mode(x):
+        J, r = jax.jacfwd(lambda xf: (residual_fn(x.at[idx].set(xf)),) * 2, has_aux=True)(x[idx])
+        return r, J.T
+
+    residuals_and_jacobian = forward_mode if jacobian_fn is None else jacobian_fn
+
     def iteration(state: LMState, _):
-        J, r = jax.jacfwd(lambda xf: (residual_fn(state.x.at[idx].set(xf)),) * 2, has_aux=True)(state.x[idx])
+        r, Jt = residuals_and_jacobian(state.x)
         c = state.scale
         # IRLS weights of the Cauchy loss: rho'(r)/r = 1 / (1 + r^2/c^2)
         wr = weights * jnp.where(jnp.isinf(c), 1.0, 1.0 / (1.0 + r * r / jnp.where(jnp.isinf(c), 1.0, c * c)))
-        Jw = J * wr[:, None]
-        H = Jw.T @ J
-        g = Jw.T @ r
+        # normal equations with the points along the last axis: batched over clouds, the
+        # (F, M) layout's products ran 2x faster on CPU than (M, F) (measured)
+        Jw = Jt * wr[None, :]
+        H = Jw @ Jt.T
+        g = Jw @ r
         A = H + jnp.diag(state.lam * (jnp.diag(H) + 1e-9))
-        step = -jnp.linalg.solve(A, g)
+        step = -_solve_spd(A, g)
         x_new = clip(state.x.at[idx].add(step))
         cost_new = _robust_cost(residual_fn(x_new), weights, c)
         ok = jnp.isfinite(cost_new) & (cost_new < state.cost)
@@ -101,6 +113,19 @@ def lm_minimise(
     init = LMState(x0, jnp.asarray(jnp.inf, x0.dtype), jnp.asarray(1e-3, x0.dtype), jnp.asarray(jnp.inf, x0.dtype))
     state, _ = jax.lax.scan(stage, init, jnp.arange(n_stages))
     return state
+
+
+def _solve_spd(A: jax.Array, b: jax.Array) -> jax.Array:
+    """``A^-1 b`` for a small symmetric positive definite ``A`` ``(F, F)`` (the damped normal
+    equations: ``lam > 0`` keeps them definite), by Gauss-Jordan elimination without
+    pivoting, unrolled: under ``vmap`` on CPU half the time of ``jnp.linalg.solve``'s LU
+    (measured on blocks of 16 11 x 11 systems)."""
+    n = A.shape[0]
+    Ab = jnp.concatenate([A, b[:, None]], axis=1)
+    for k in range(n):
+        pivot_row = Ab[k] / Ab[k, k]
+        Ab = (Ab - Ab[:, k:k + 1] * pivot_row[None, :]).at[k].set(pivot_row)
+    return Ab[:, n]
 
 
 def _weighted_median(v: jax.Array, w: jax.Array) -> jax.Array:

@@ -162,14 +162,16 @@ def paraboloid_value_and_grad(q: jax.Array, scale: jax.Array, shape: jax.Array) 
     """Superparaboloid ``F`` of :func:`inside_outside_canonical` at ``q`` ``(3,)`` and its
     gradient ``dF/dq`` ``(3,)`` in closed form (equal to ``jax.grad`` of it, at the cost of
     one evaluation: differentiating a Sampson distance ``F / |grad F|`` then needs first
-    derivatives only)."""
+    derivatives only). Also elementwise on coordinate-major points ``q`` ``(3, M)``:
+    ``F`` ``(M,)``, gradients ``(3, M)``."""
     a1, a2, a3 = scale[0], scale[1], scale[2]
     e1, e2 = shape[0], shape[1]
     tx, ty = q[0] / a1, q[1] / a2
     u, v, pos, xy_safe, g = _section_term(tx, ty, e1, e2)
     # d g / d x = (e2/e1) g/xy * (2/e2) u tx / ((tx^2 + eps) a1), likewise y
     c = jnp.where(pos, (2.0 / e1) * g / xy_safe, 0.0)
-    grad = jnp.stack([c * u * tx / ((tx * tx + _EPS) * a1), c * v * ty / ((ty * ty + _EPS) * a2), -1.0 / a3])
+    gx, gy = c * u * tx / ((tx * tx + _EPS) * a1), c * v * ty / ((ty * ty + _EPS) * a2)
+    grad = jnp.stack([gx, gy, jnp.broadcast_to(-1.0 / a3, gx.shape)])
     return g - q[2] / a3, grad
 
 

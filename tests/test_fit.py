@@ -260,7 +260,7 @@ def test_paraboloid_rim_is_set_by_points_on_its_surface_only():
     w = jnp.ones(len(q))
     a = np.array([0.5, 0.5, 1.0]) * np.array([0.6 ** 0.5, 0.6 ** 0.5, 0.6])  # the same surface, rim at z 0.6
     x = jnp.zeros(14).at[0:3].set(jnp.log(jnp.asarray(a))).at[3:5].set(1.0)
-    la = np.asarray(_truncate_rim(x, jnp.eye(3), q, w)[0:3])
+    la = np.asarray(_truncate_rim(x, jnp.eye(3), q.T, w)[0:3])  # points coordinate-major (3, M)
     assert np.exp(la[2]) == pytest.approx(bowl[:, 2].max(), rel=1e-6)  # the rim: the bowl's top, not the clump
     # the surface is unchanged: a1 = 0.5 a3^(e1/2) with e1 = 1
     np.testing.assert_allclose(np.exp(la[:2]), 0.5 * np.exp(la[2]) ** 0.5, rtol=1e-6)

@@ -1,0 +1,196 @@
+"""Per-point residuals of the superquadric fit and their Jacobians, for the LM solver.
+
+Points are passed coordinate-major, ``qT`` ``(3, M)`` (normalised PCA frame of
+:mod:`._fit`), so every operation is elementwise over ``M`` points and vectorises on
+CPU: with points as ``(M, 3)`` rows the same residual ran 3x slower, and forward-mode
+``jax.jacfwd`` of it 5-12x slower than the closed-form Jacobians here (measured, blocks of
+16 clouds x 300 points, float32).
+
+Parameter layout ``x`` ``(14,)``: log scales (3), shape ``e1, e2`` (2), a rotation vector
+(3) composed after the start frame ``R0``, centre (3), tapering ``Kx, Ky`` (2), bending
+curvature (1). A point's local coordinates are ``p = R^T (q - t)`` with
+``R = R0 rotvec(w)``; the canonical ones ``c`` undo bending then tapering (:mod:`._deform`).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._deform import unbend, untaper
+from ._rotation import rotvec_to_matrix
+from ._superquadric import _EPS, _section_term, paraboloid_value_and_grad
+
+__all__ = ["local_points", "ellipsoid_residuals", "ellipsoid_jacobian", "paraboloid_residuals", "paraboloid_jacobian",
+           "VARIANTS"]
+
+#: Deformations of the superellipsoid residual: ``"plain"``, ``"tapered"``, ``"bent"``.
+VARIANTS = ("plain", "tapered", "bent")
+# the parameter layout (also the solver's, :mod:`._fit`)
+_LOGA, _E, _W, _T, _K, _B = slice(0, 3), slice(3, 5), slice(5, 8), slice(8, 11), slice(11, 13), 13
+
+
+def _offsets_and_local(R: jax.Array, x: jax.Array, qT: jax.Array) -> tuple[list, jax.Array]:
+    """The offsets ``q - t`` (3 of ``(M,)``) and the local points ``R^T (q - t)`` ``(3, M)``."""
+    d = [qT[i] - x[8 + i] for i in range(3)]
+    return d, jnp.stack([d[0] * R[0, j] + d[1] * R[1, j] + d[2] * R[2, j] for j in range(3)])
+
+
+def local_points(x: jax.Array, R0: jax.Array, qT: jax.Array) -> jax.Array:
+    """``(3, M)`` local (deformed-frame) coordinates ``R^T (q - t)`` of the points ``qT`` ``(3, M)``."""
+    return _offsets_and_local(R0 @ rotvec_to_matrix(x[_W]), x, qT)[1]
+
+
+def _canonical(p: jax.Array, x: jax.Array, variant: str) -> jax.Array:
+    """Undo the ``variant``'s deformation of local points ``p`` ``(3, M)``."""
+    if variant == "bent":
+        return unbend(p, x[_B])
+    if variant == "tapered":
+        return untaper(p, x[_K], jnp.exp(x[2]))
+    return p
+
+
+def _canonical_terms(c: jax.Array, a: jax.Array, e: jax.Array, cost: str):
+    """Residual ``r`` ``(M,)`` at canonical points ``c`` ``(3, M)`` and its partial
+    derivatives: by ``c`` (list of 3 ``(M,)``), by the log scales (3) and by ``e`` (2),
+    the canonical point held fixed."""
+    e1, e2 = e[0], e[1]
+    tx, ty, tz = c[0] / a[0], c[1] / a[1], c[2] / a[2]
+    sx, sy, sz = tx * tx + _EPS, ty * ty + _EPS, tz * tz + _EPS
+    lx, ly, lz = 0.5 * jnp.log(sx), 0.5 * jnp.log(sy), 0.5 * jnp.log(sz)  # log |t|
+    u, v, pos, s, g = _section_term(tx, ty, e1, e2)
+    h = jnp.exp((2.0 / e1) * lz)
+    F = g + h
+    logF = jnp.log(F)
+    gs = jnp.where(pos, g / s, 0.0)
+    dF_dc = [(2.0 / e1) * gs * u * tx / (sx * a[0]), (2.0 / e1) * gs * v * ty / (sy * a[1]),
+             (2.0 / e1) * h * tz / (sz * a[2])]
+    dF_dla = [-(2.0 / e1) * gs * u * (tx * tx / sx), -(2.0 / e1) * gs * v * (ty * ty / sy),
+              -(2.0 / e1) * h * (tz * tz / sz)]
+    ls = jnp.log(s)
+    dF_de = [-(e2 / (e1 * e1)) * g * ls - (2.0 / (e1 * e1)) * h * lz,
+             -(2.0 / (e1 * e2)) * gs * (u * lx + v * ly) + g * ls / e1]
+    if cost == "solina":
+        # r = sqrt(a1 a2 a3) (F^e1 - 1)
+        K = jnp.sqrt(a[0] * a[1] * a[2])
+        Fe = jnp.exp(e1 * logF)
+        r = K * (Fe - 1.0)
+        dr_dF = K * e1 * Fe / F
+        dr_dc = [dr_dF * d for d in dF_dc]
+        dr_dla = [dr_dF * d + 0.5 * r for d in dF_dla]
+        dr_de = [dr_dF * dF_de[0] + K * Fe * logF, dr_dF * dF_de[1]]
+    else:
+        # radial: r = |c| (1 - F^(-e1/2))
+        nrm = jnp.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + 1e-12)
+        Fm = jnp.exp(-0.5 * e1 * logF)
+        r = nrm * (1.0 - Fm)
+        dr_dF = 0.5 * e1 * nrm * Fm / F
+        o = (1.0 - Fm) / nrm
+        dr_dc = [dr_dF * d + o * ci for d, ci in zip(dF_dc, (c[0], c[1], c[2]))]
+        dr_dla = [dr_dF * d for d in dF_dla]
+        dr_de = [dr_dF * dF_de[0] + 0.5 * nrm * Fm * logF, dr_dF * dF_de[1]]
+    return r, dr_dc, dr_dla, dr_de
+
+
+def ellipsoid_residuals(x: jax.Array, R0: jax.Array, qT: jax.Array, variant: str = "plain",
+                        cost: str = "solina") -> jax.Array:
+    """``(M,)`` residuals of a superellipsoid fit (``variant`` of :data:`VARIANTS` and ``cost``
+    are static).
+
+    ``cost="solina"``: the Solina-Bajcsy residual ``sqrt(a1 a2 a3) (F^e1 - 1)`` (the
+    paper's). ``cost="radial"``: the radial Euclidean distance ``|c| (1 - F^(-e1/2))``
+    from the point to the surface along the ray through the centre (Jaklic et al.
+    2000, ch. 4), in the canonical frame. The Solina-Bajcsy residual shrinks for
+    every point as ``e1 -> 0``, so under outliers it drives fits to boxes; the
+    radial distance does not.
+    """
+    c = _canonical(local_points(x, R0, qT), x, variant)
+    return _canonical_terms(c, jnp.exp(x[_LOGA]), x[_E], cost)[0]
+
+
+def _pose(x: jax.Array, R0: jax.Array, qT: jax.Array):
+    """Local points ``p`` ``(3, M)``, the offsets ``q - t`` (3 of ``(M,)``), ``R`` and ``dR/dw_k`` ``(3, 3, 3)``."""
+    w = x[_W]
+    R = R0 @ rotvec_to_matrix(w)
+    dR = jnp.einsum("ij,jkl->lik", R0, jax.jacfwd(rotvec_to_matrix)(w))
+    d, p = _offsets_and_local(R, x, qT)
+    return p, d, R, dR
+
+
+def _with_pose_columns(r: jax.Array, cols: dict, dr_dp: list, d: list, R: jax.Array, dR: jax.Array,
+                       free: np.ndarray) -> tuple[jax.Array, jax.Array]:
+    """Add the rotation and centre derivatives (from ``dr/dp``, 3 of ``(M,)``) to ``cols`` and stack
+    the ``free`` ones: ``(r, Jt (F, M))``."""
+    gx, gy, gz = dr_dp
+    for k in range(3):  # p = R^T (q - t): dp_j / dw_k = sum_i d_i dR_k[i, j]
+        dp = [d[0] * dR[k, 0, j] + d[1] * dR[k, 1, j] + d[2] * dR[k, 2, j] for j in range(3)]
+        cols[5 + k] = gx * dp[0] + gy * dp[1] + gz * dp[2]
+    for i in range(3):  # dp_j / dt_i = -R[i, j]
+        cols[8 + i] = -(gx * R[i, 0] + gy * R[i, 1] + gz * R[i, 2])
+    idx = [int(i) for i in np.flatnonzero(np.asarray(free))]
+    missing = [i for i in idx if i not in cols]
+    if missing:
+        raise ValueError(f"no derivative for the free parameters {missing}")
+    return r, jnp.stack([cols[i] for i in idx])
+
+
+def ellipsoid_jacobian(x: jax.Array, R0: jax.Array, qT: jax.Array, free: np.ndarray, variant: str = "plain",
+                       cost: str = "solina") -> tuple[jax.Array, jax.Array]:
+    """:func:`ellipsoid_residuals` ``r`` ``(M,)`` and its Jacobian, transposed, ``(F, M)`` with respect to the
+    ``F`` parameters where the static mask ``free`` ``(14,)`` is 1 (in their order): the
+    canonical residual's partial derivatives in closed form, the deformation's by forward
+    mode (a few elementwise tangents), the pose's by the chain rule (``dR/dw`` once)."""
+    a, e = jnp.exp(x[_LOGA]), x[_E]
+    p, d, R, dR = _pose(x, R0, qT)
+    cols: dict[int, jax.Array] = {}
+    if variant == "plain":
+        r, dr_dp, dr_dla, dr_de = _canonical_terms(p, a, e, cost)
+    else:
+        bent = variant == "bent"
+        deform = (lambda pp, th: unbend(pp, th)) if bent else (lambda pp, th: untaper(pp, th, a[2]))
+        th = x[_B] if bent else x[_K]
+        r, dr_dc, dr_dla, dr_de = _canonical_terms(deform(p, th), a, e, cost)
+        chain = lambda dc: sum(dr_dc[i] * dc[i] for i in range(3))  # noqa: E731
+        dr_dp = [chain(jax.jvp(lambda pp: deform(pp, th), (p,), (jnp.zeros_like(p).at[j].set(1.0),))[1])
+                 for j in range(3)]
+        if bent:
+            cols[13] = chain(jax.jvp(lambda k: deform(p, k), (th,), (jnp.ones_like(th),))[1])
+        else:
+            for k in range(2):
+                cols[11 + k] = chain(jax.jvp(lambda tk: deform(p, tk), (th,), (jnp.zeros_like(th).at[k].set(1.0),))[1])
+            # untaper divides by the tapering factor K z / a3 + 1: a3 enters here too
+            da3 = jax.jvp(lambda la3: untaper(p, th, jnp.exp(la3)), (x[2],), (jnp.ones_like(x[2]),))[1]
+            dr_dla = [dr_dla[0], dr_dla[1], dr_dla[2] + chain(da3)]
+    for i in range(3):
+        cols[i] = dr_dla[i]
+    cols[3], cols[4] = dr_de
+    return _with_pose_columns(r, cols, dr_dp, d, R, dR, free)
+
+
+def _paraboloid_local(p: jax.Array, x: jax.Array, rim: bool) -> jax.Array:
+    """:func:`paraboloid_residuals` at local points ``p`` ``(3, M)``."""
+    a = jnp.exp(x[_LOGA])
+    F, grad = paraboloid_value_and_grad(p, a, x[_E])
+    sampson = F / jnp.sqrt(jnp.sum(grad * grad, axis=0) + 1e-12)
+    return sampson + jnp.maximum(p[2] - a[2], 0.0) if rim else sampson
+
+
+def paraboloid_residuals(x: jax.Array, R0: jax.Array, qT: jax.Array, rim: bool = True) -> jax.Array:
+    """``(M,)`` Sampson distances ``F / |grad F|`` to a superparaboloid
+    (``F = ((x/a1)^(2/e2) + (y/a2)^(2/e2))^(e2/e1) - z/a3``), plus (``rim``, static) how far
+    a point lies above its rim ``z = a3``."""
+    return _paraboloid_local(local_points(x, R0, qT), x, rim)
+
+
+def paraboloid_jacobian(x: jax.Array, R0: jax.Array, qT: jax.Array, free: np.ndarray) -> tuple[jax.Array, jax.Array]:
+    """:func:`paraboloid_residuals` ``r`` ``(M,)`` and its transposed Jacobian ``(F, M)`` over the ``free``
+    parameters: by forward mode at the local points, one elementwise tangent per direction
+    (3 coordinates, the scales and shape), then the pose's chain rule as in
+    :func:`ellipsoid_jacobian` (``jax.jacfwd`` through the pose was 5x slower, measured)."""
+    p, d, R, dR = _pose(x, R0, qT)
+    f = lambda pp, xx: _paraboloid_local(pp, xx, True)  # noqa: E731
+    r = f(p, x)
+    dr_dp = [jax.jvp(lambda pp: f(pp, x), (p,), (jnp.zeros_like(p).at[j].set(1.0),))[1] for j in range(3)]
+    cols = {i: jax.jvp(lambda xx: f(p, xx), (x,), (jnp.zeros_like(x).at[i].set(1.0),))[1] for i in range(5)}
+    return _with_pose_columns(r, cols, dr_dp, d, R, dR, free)
