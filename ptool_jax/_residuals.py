@@ -187,7 +187,7 @@ def paraboloid_jacobian(x: jax.Array, R0: jax.Array, qT: jax.Array, free: np.nda
     """:func:`paraboloid_residuals` ``r`` ``(M,)`` and its transposed Jacobian ``(F, M)`` over the ``free``
     parameters: by forward mode at the local points, one elementwise tangent per direction
     (3 coordinates, the scales and shape), then the pose's chain rule as in
-    :func:`ellipsoid_jacobian` (``jax.jacfwd`` through the pose was 5x slower, measured)."""
+    :func:`ellipsoid_jacobian` (``jax.jacfwd`` of the whole residual took 3.4x as long, measured)."""
     p, d, R, dR = _pose(x, R0, qT)
     f = lambda pp, xx: _paraboloid_local(pp, xx, True)  # noqa: E731
     r = f(p, x)
