@@ -35,11 +35,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._deform import unbend, untaper
 from ._lm import _weighted_median, lm_minimise
 from ._nearest import FAR_POINT, nearest
 from ._residuals import (_B, _E, _K, _LOGA, _T, _W, ellipsoid_jacobian, ellipsoid_residuals, local_points,
-                         paraboloid_jacobian, paraboloid_residuals)
+                         paraboloid_jacobian, paraboloid_local, paraboloid_residuals, undeform)
 from ._rotation import matrix_to_euler_zyz, rot_z, rotvec_to_matrix
 from ._sampling import _sample_points, _sample_points_normals
 from ._superquadric import SUPERELLIPSOID, SUPERPARABOLOID, Superquadric
@@ -203,8 +202,9 @@ def _truncate_rim(x: jax.Array, R0: jax.Array, qT: jax.Array, w: jax.Array) -> j
     add surface where there is no data.
     """
     a, e, _, _ = _unpack(x)
-    z = local_points(x, R0, qT)[2]
-    r = jnp.abs(paraboloid_residuals(x, R0, qT, rim=False))
+    p = local_points(x, R0, qT)
+    z = p[2]
+    r = jnp.abs(paraboloid_local(p, x, rim=False))
     near = (w > 0) & (r <= jnp.maximum(RIM_SPREADS * 1.4826 * _weighted_median(r, w), RIM_FLOOR))
     zmax = jnp.max(jnp.where(near, z, -jnp.inf))
     s = jnp.clip(zmax / a[2], 0.1, 10.0)
@@ -384,12 +384,7 @@ def _limit_extent(x: jax.Array, R0: jax.Array, qT: jax.Array, w: jax.Array, vari
     ``qT`` ``(3, M)`` are the points, ``w`` ``(M,)`` their weights, ``variant`` the sub-fit
     (:data:`SUBFITS`; its own deformation is undone)."""
     x = _limit_bending(x)
-    a, _, tp, kap = _unpack(x)
-    p = local_points(x, R0, qT)  # (3, M)
-    if variant == "bent":  # (the deformations a variant does not have are the identity)
-        p = unbend(p, kap)
-    elif variant == "tapered":
-        p = untaper(p, tp, a[2])
+    p = undeform(local_points(x, R0, qT), x, variant)  # (3, M)
     hi = jnp.max(jnp.where(w > 0, p, -jnp.inf), axis=1)
     lo = jnp.min(jnp.where(w > 0, p, jnp.inf), axis=1)
     paraboloid = variant == "paraboloid"

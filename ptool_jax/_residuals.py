@@ -22,8 +22,8 @@ from ._deform import unbend, untaper
 from ._rotation import rotvec_to_matrix
 from ._superquadric import _EPS, _section_term, paraboloid_value_and_grad
 
-__all__ = ["local_points", "ellipsoid_residuals", "ellipsoid_jacobian", "paraboloid_residuals", "paraboloid_jacobian",
-           "VARIANTS"]
+__all__ = ["local_points", "undeform", "ellipsoid_residuals", "ellipsoid_jacobian", "paraboloid_local",
+           "paraboloid_residuals", "paraboloid_jacobian", "VARIANTS"]
 
 #: Deformations of the superellipsoid residual: ``"plain"``, ``"tapered"``, ``"bent"``.
 VARIANTS = ("plain", "tapered", "bent")
@@ -42,8 +42,9 @@ def local_points(x: jax.Array, R0: jax.Array, qT: jax.Array) -> jax.Array:
     return _offsets_and_local(R0 @ rotvec_to_matrix(x[_W]), x, qT)[1]
 
 
-def _canonical(p: jax.Array, x: jax.Array, variant: str) -> jax.Array:
-    """Undo the ``variant``'s deformation of local points ``p`` ``(3, M)``."""
+def undeform(p: jax.Array, x: jax.Array, variant: str) -> jax.Array:
+    """Undo the ``variant``'s deformation (bending or tapering; none for ``"plain"`` and
+    ``"paraboloid"``) of local points ``p`` ``(3, M)``."""
     if variant == "bent":
         return unbend(p, x[_B])
     if variant == "tapered":
@@ -105,7 +106,7 @@ def ellipsoid_residuals(x: jax.Array, R0: jax.Array, qT: jax.Array, variant: str
     every point as ``e1 -> 0``, so under outliers it drives fits to boxes; the
     radial distance does not.
     """
-    c = _canonical(local_points(x, R0, qT), x, variant)
+    c = undeform(local_points(x, R0, qT), x, variant)
     return _canonical_terms(c, jnp.exp(x[_LOGA]), x[_E], cost)[0]
 
 
@@ -168,7 +169,7 @@ def ellipsoid_jacobian(x: jax.Array, R0: jax.Array, qT: jax.Array, free: np.ndar
     return _with_pose_columns(r, cols, dr_dp, d, R, dR, free)
 
 
-def _paraboloid_local(p: jax.Array, x: jax.Array, rim: bool) -> jax.Array:
+def paraboloid_local(p: jax.Array, x: jax.Array, rim: bool = True) -> jax.Array:
     """:func:`paraboloid_residuals` at local points ``p`` ``(3, M)``."""
     a = jnp.exp(x[_LOGA])
     F, grad = paraboloid_value_and_grad(p, a, x[_E])
@@ -180,7 +181,7 @@ def paraboloid_residuals(x: jax.Array, R0: jax.Array, qT: jax.Array, rim: bool =
     """``(M,)`` Sampson distances ``F / |grad F|`` to a superparaboloid
     (``F = ((x/a1)^(2/e2) + (y/a2)^(2/e2))^(e2/e1) - z/a3``), plus (``rim``, static) how far
     a point lies above its rim ``z = a3``."""
-    return _paraboloid_local(local_points(x, R0, qT), x, rim)
+    return paraboloid_local(local_points(x, R0, qT), x, rim)
 
 
 def paraboloid_jacobian(x: jax.Array, R0: jax.Array, qT: jax.Array, free: np.ndarray) -> tuple[jax.Array, jax.Array]:
@@ -189,7 +190,7 @@ def paraboloid_jacobian(x: jax.Array, R0: jax.Array, qT: jax.Array, free: np.nda
     (3 coordinates, the scales and shape), then the pose's chain rule as in
     :func:`ellipsoid_jacobian` (``jax.jacfwd`` of the whole residual took 3.4x as long, measured)."""
     p, d, R, dR = _pose(x, R0, qT)
-    f = lambda pp, xx: _paraboloid_local(pp, xx, True)  # noqa: E731
+    f = lambda pp, xx: paraboloid_local(pp, xx, True)  # noqa: E731
     r = f(p, x)
     dr_dp = [jax.jvp(lambda pp: f(pp, x), (p,), (jnp.zeros_like(p).at[j].set(1.0),))[1] for j in range(3)]
     cols = {i: jax.jvp(lambda xx: f(p, xx), (x,), (jnp.zeros_like(x).at[i].set(1.0),))[1] for i in range(5)}
