@@ -21,6 +21,7 @@ import numpy as np
 import optax
 
 import ptool_jax as pt
+from ptool_jax._carry import tie
 from ptool_jax._nearest import pairwise_sq as _pairwise_sq
 from ptool_jax._sampling import _sample_points
 
@@ -148,7 +149,8 @@ def _path(g0, a0, key, P, Msk, length, mass, norm, predict, w_fit, w_task, confi
         return (params, state, best), None
 
     v0, (r0, f0) = evaluate(params)
-    carry = (params, opt.init(params), (v0, r0, f0, params))
+    # tied to the start, so the carry is batched from vmap's first pass (ptool_jax._carry)
+    carry = tie((params, opt.init(params), (v0, r0, f0, params)), v0)
     (params, _, best), _ = jax.lax.scan(step, carry, None, length=config.steps)
     vl, (rl, fl) = evaluate(params)
     vote, raw, fit, bp = keep_best(best, (vl, rl, fl, params))

@@ -13,6 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._carry import tie
+
 __all__ = ["LMState", "lm_minimise"]
 
 
@@ -110,7 +112,8 @@ def lm_minimise(
         return state, None
 
     x0 = clip(x0)
-    init = LMState(x0, jnp.asarray(jnp.inf, x0.dtype), jnp.asarray(1e-3, x0.dtype), jnp.asarray(jnp.inf, x0.dtype))
+    inf = jnp.asarray(jnp.inf, x0.dtype)
+    init = tie(LMState(x0, inf, jnp.asarray(1e-3, x0.dtype), inf), x0[0])  # batched from the start (._carry)
     state, _ = jax.lax.scan(stage, init, jnp.arange(n_stages))
     return state
 

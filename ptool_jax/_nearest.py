@@ -17,6 +17,8 @@ from typing import Sequence
 import jax
 import jax.numpy as jnp
 
+from ._carry import tie
+
 __all__ = ["FAR", "FAR_POINT", "BLOCK", "pairwise_sq", "nearest"]
 
 #: Squared distance added to masked entries so a min ignores them (float32-safe, >> any real one).
@@ -71,6 +73,6 @@ def nearest(P: jax.Array, S: jax.Array, col_masks: Sequence[jax.Array] = (), *, 
         cols = tuple(jnp.min(d2 + a, axis=0) for a in adds)
         return (jnp.minimum(best, m), idx), cols
 
-    init = (jnp.full((N,), jnp.inf, P.dtype), jnp.zeros((N,), jnp.int32))
+    init = tie((jnp.full((N,), jnp.inf, P.dtype), jnp.zeros((N,), jnp.int32)), pn[0])  # batched from the start (._carry)
     (best, idx), cols = jax.lax.scan(block, init, (Sp.reshape(nb, bs, -1), jnp.arange(nb, dtype=jnp.int32) * bs))
     return best, (idx if argmin else None), [c.reshape(-1)[:K] for c in cols]

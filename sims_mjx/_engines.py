@@ -31,6 +31,7 @@ import numpy as np
 from mujoco import rollout as mj_rollout
 
 from ptool_jax._cache import enable_compile_cache
+from ptool_jax._carry import tie
 
 __all__ = ["ENGINES", "Trajectory", "SignatureError", "check_signatures", "rollout_mujoco", "rollout_mjx",
            "run_models", "enable_compile_cache"]
@@ -209,7 +210,9 @@ def _mjx_runner(axes_def, n_steps: int, record_every: int):
 
     def one(m, d0, u):
         d = d0.replace(qpos=m.qpos0)
-        d = mjx.forward(m, d)
+        # every field batched from the start: a field that turns batched inside the loop (the
+        # time, warm starts) made vmap trace mjx.step again, in both nested scans (ptool_jax._carry)
+        d = tie(mjx.forward(m, d), u[0, 0])
 
         def inner(d, uk):
             return mjx.step(m, d.replace(ctrl=uk)), None
