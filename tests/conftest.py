@@ -8,6 +8,11 @@ import io
 import pytest
 
 import ptool_jax as pt
+from ptool_jax._cache import enable_compile_cache
+
+# the persistent compile cache, as the command line uses it: the two xdist workers then
+# share a compilation instead of each compiling it (PTOOL_NO_CACHE=1 turns it off)
+enable_compile_cache()
 
 
 random_sq = pt.random_superquadric  # tests draw their shapes from the library's generator
