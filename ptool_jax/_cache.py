@@ -10,7 +10,11 @@ __all__ = ["enable_compile_cache"]
 def enable_compile_cache() -> None:
     """Persist JAX compilations in ``$XDG_CACHE_HOME/ptool/jax`` (default ``~/.cache/ptool/jax``).
 
-    ``PTOOL_NO_CACHE=1`` turns it off. Compilations taking under a second are not stored.
+    ``PTOOL_NO_CACHE=1`` turns it off. Every compilation is stored, the small ones too: a
+    projection compiles about 270 programs of ~45 ms each (operations run outside ``jit``),
+    12 s in all, in every fresh process when only those over a second were stored (JAX's
+    default). ``ptool demo`` in a fresh process with a warm cache: 39.8 and 47.6 s storing
+    only those, 30.1 and 35.4 s storing all (alternating runs, 2026-12-17).
     """
     if os.environ.get("PTOOL_NO_CACHE"):
         return
@@ -20,6 +24,6 @@ def enable_compile_cache() -> None:
     try:
         os.makedirs(path, exist_ok=True)
         jax.config.update("jax_compilation_cache_dir", path)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     except (OSError, AttributeError):
         pass
