@@ -148,21 +148,18 @@ def ellipsoid_jacobian(x: jax.Array, R0: jax.Array, qT: jax.Array, free: np.ndar
     if variant == "plain":
         r, dr_dp, dr_dla, dr_de = _canonical_terms(p, a, e, cost)
     else:
-        bent = variant == "bent"
-        deform = (lambda pp, th: unbend(pp, th)) if bent else (lambda pp, th: untaper(pp, th, a[2]))
-        th = x[_B] if bent else x[_K]
-        r, dr_dc, dr_dla, dr_de = _canonical_terms(deform(p, th), a, e, cost)
+        r, dr_dc, dr_dla, dr_de = _canonical_terms(undeform(p, x, variant), a, e, cost)
         chain = lambda dc: sum(dr_dc[i] * dc[i] for i in range(3))  # noqa: E731
-        dr_dp = [chain(jax.jvp(lambda pp: deform(pp, th), (p,), (jnp.zeros_like(p).at[j].set(1.0),))[1])
+        dr_dp = [chain(jax.jvp(lambda pp: undeform(pp, x, variant), (p,), (jnp.zeros_like(p).at[j].set(1.0),))[1])
                  for j in range(3)]
-        if bent:
-            cols[13] = chain(jax.jvp(lambda k: deform(p, k), (th,), (jnp.ones_like(th),))[1])
-        else:
-            for k in range(2):
-                cols[11 + k] = chain(jax.jvp(lambda tk: deform(p, tk), (th,), (jnp.zeros_like(th).at[k].set(1.0),))[1])
-            # untaper divides by the tapering factor K z / a3 + 1: a3 enters here too
-            da3 = jax.jvp(lambda la3: untaper(p, th, jnp.exp(la3)), (x[2],), (jnp.ones_like(x[2]),))[1]
-            dr_dla = [dr_dla[0], dr_dla[1], dr_dla[2] + chain(da3)]
+        # the deformation's own parameters; untaper divides by the tapering factor K z / a3 + 1,
+        # so a3 (log scale 2) enters there too
+        for i in ((13,) if variant == "bent" else (11, 12, 2)):
+            dc = chain(jax.jvp(lambda xx: undeform(p, xx, variant), (x,), (jnp.zeros_like(x).at[i].set(1.0),))[1])
+            if i == 2:
+                dr_dla = [dr_dla[0], dr_dla[1], dr_dla[2] + dc]
+            else:
+                cols[i] = dc
     for i in range(3):
         cols[i] = dr_dla[i]
     cols[3], cols[4] = dr_de
