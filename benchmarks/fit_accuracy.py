@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import os
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # see _baseline / README: threaded BLAS on tiny
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # see the docstring: threaded BLAS on tiny
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # SVDs is 20-50x slower on a busy 2-core machine
 
 import argparse  # noqa: E402

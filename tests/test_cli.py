@@ -118,7 +118,11 @@ def test_fit_ply(tmp_path):
 
 
 def test_fit_partial_view_flag_selects_the_preset(tmp_path, monkeypatch):
-    """``--partial-view`` fits with ``PARTIAL_VIEW`` (its accuracy is tested in test_fit)."""
+    """``--partial-view`` fits with ``PARTIAL_VIEW`` (its accuracy is tested in test_fit).
+
+    The spy records the configuration and fits with the defaults, whose program this
+    module's other tests have compiled: compiling ``PARTIAL_VIEW`` here as well cost
+    80 s of a worker while test_fit compiled it on the other."""
     import ptool_jax._fit as fit_module
     from ptool_jax import PARTIAL_VIEW, FitConfig
 
@@ -127,7 +131,7 @@ def test_fit_partial_view_flag_selects_the_preset(tmp_path, monkeypatch):
 
     def spy(clouds, key, config, **kw):
         seen.append(config)
-        return real(clouds, key, config, **kw)
+        return real(clouds, key, FitConfig(), **kw)
 
     monkeypatch.setattr(fit_module, "fit_superquadrics", spy)
     path = _write_ply(tmp_path / "e.ply", _ellipsoid())
