@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import ptool_jax as pt
+from ptool_jax._aot import exported
 from ptool_jax._ptool import ORIENTATION_TOLERANCE
 
 #: Resampling grid of the scoring samples (coarser than the sampler's default: the
@@ -46,8 +47,8 @@ class CandidateSet(NamedTuple):
 
 
 @partial(jax.jit, static_argnames=("n_samples",))
-def distance_table(points: jax.Array, mask: jax.Array, sqs: pt.Superquadric, key: jax.Array,
-                   n_samples: int = 256) -> tuple[jax.Array, jax.Array]:
+def _distance_table(points: jax.Array, mask: jax.Array, sqs: pt.Superquadric, key: jax.Array,
+                    n_samples: int = 256) -> tuple[jax.Array, jax.Array]:
     """Point-to-SQ distances for every SQ of a batch.
 
     Args:
@@ -71,6 +72,10 @@ def distance_table(points: jax.Array, mask: jax.Array, sqs: pt.Superquadric, key
         return d_p, jnp.mean(d_s)
 
     return jax.lax.map(one, (sqs, keys), batch_size=16)
+
+
+#: loaded from disk in a fresh process while the compile cache is on (ptool_jax._aot)
+distance_table = exported(_distance_table, static_argnames=("n_samples",))
 
 
 @jax.jit
@@ -112,7 +117,7 @@ def candidate_features(grasp: pt.Superquadric, action: pt.Superquadric, mass: fl
 
 
 @jax.jit
-def _all_orientation_scores(sqs, P, M, keys):
+def _all_orientation_scores_program(sqs, P, M, keys):
     """``(M, 6)`` symmetric distance of each SQ's alternative orientations to its seeded cloud."""
     from ptool_jax._fit import symmetric_distance
 
@@ -125,6 +130,9 @@ def _all_orientation_scores(sqs, P, M, keys):
             alts, ks)
 
     return jax.lax.map(lambda a: one(*a), (sqs, P, M, keys), batch_size=16)
+
+
+_all_orientation_scores = exported(_all_orientation_scores_program)
 
 
 def build_candidates(points: np.ndarray, regions: list[np.ndarray], fits: pt.FitResult, mass: float,

@@ -15,6 +15,9 @@ def enable_compile_cache() -> None:
     12 s in all, in every fresh process when only those over a second were stored (JAX's
     default). ``ptool demo`` in a fresh process with a warm cache: 39.8 and 47.6 s storing
     only those, 30.1 and 35.4 s storing all (alternating runs, 2026-12-17).
+
+    It also stores the big programs' lowered code in ``.../ptool/export`` (:mod:`._aot`),
+    so a later process skips their tracing as well.
     """
     if os.environ.get("PTOOL_NO_CACHE"):
         return
@@ -26,4 +29,7 @@ def enable_compile_cache() -> None:
         jax.config.update("jax_compilation_cache_dir", path)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     except (OSError, AttributeError):
-        pass
+        return
+    from . import _aot
+
+    _aot.enable(os.path.join(os.path.dirname(path), "export"))

@@ -35,6 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._aot import exported
 from ._lm import _weighted_median, lm_minimise
 from ._nearest import FAR_POINT, nearest
 from ._residuals import (_B, _E, _K, _LOGA, _T, _W, ellipsoid_jacobian, ellipsoid_residuals, local_points,
@@ -157,6 +158,9 @@ class FitResult(NamedTuple):
     sub_scores: jax.Array  # (4,) their scores (m)
     subfit: jax.Array  # () index into SUBFITS of the selected one
     n_points: jax.Array  # () points of the cloud used
+
+
+jax.export.register_namedtuple_serialization(FitResult, serialized_name="ptool_jax.FitResult")
 
 
 # ----------------------------------------------------------------------------- geometry
@@ -696,7 +700,7 @@ def prepare_clouds(clouds: Sequence[np.ndarray], n_points: int = 1000, seed: int
 
 
 @partial(jax.jit, static_argnames=("config",))
-def _fit_batch(points: jax.Array, mask: jax.Array, keys: jax.Array, config: FitConfig) -> FitResult:
+def _fit_batch_program(points: jax.Array, mask: jax.Array, keys: jax.Array, config: FitConfig) -> FitResult:
     """Fit ``(B, N, 3)`` padded clouds (``keys`` ``(B,)``) in one compiled call: the same
     computation as :func:`fit_points` on each cloud.
 
@@ -711,6 +715,11 @@ def _fit_batch(points: jax.Array, mask: jax.Array, keys: jax.Array, config: FitC
     solved = jax.vmap(lambda p, w, k: _solve(p, w, k, config))(points, inl, keys)
     scores, inlier_scores = jax.lax.map(lambda a: _score(*a, config), (points, mask, inl, solved))
     return jax.vmap(lambda w, s, sc, isc: _select(w, s, sc, isc, config))(mask, solved.sqs, scores, inlier_scores)
+
+
+#: :func:`_fit_batch_program`, loaded from disk in a fresh process while the compile cache is on
+#: (:mod:`._aot`: its trace and lowering take about 8 s). Call with ``config=`` as a keyword.
+_fit_batch = exported(_fit_batch_program, static_argnames=("config",))
 
 
 def _workers() -> int:
@@ -784,7 +793,7 @@ def fit_superquadrics(
 
     def run(i):
         sl = slice(i * block, (i + 1) * block)
-        return jax.block_until_ready(_fit_batch(jnp.asarray(P[sl], dt), jnp.asarray(M[sl], dt), ckeys[sl], config))
+        return jax.block_until_ready(_fit_batch(jnp.asarray(P[sl], dt), jnp.asarray(M[sl], dt), ckeys[sl], config=config))
 
     outs = []
     with ThreadPoolExecutor(workers) as ex:

@@ -115,6 +115,12 @@ class Superquadric:
         return dataclasses.replace(self, **kw)
 
 
+# programs that return SQs can be stored by jax.export (ptool_jax._aot); no auxiliary data
+jax.export.register_pytree_node_serialization(
+    Superquadric, serialized_name="ptool_jax.Superquadric",
+    serialize_auxdata=lambda aux: b"", deserialize_auxdata=lambda data: ())
+
+
 def _checked(v, n: int, name: str) -> jax.Array:
     a = jnp.asarray(v, dtype=jnp.float64)
     if a.shape != (n,):
