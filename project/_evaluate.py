@@ -23,6 +23,12 @@ PAPER_METRIC1 = {"hammering_nail": 0.94, "lifting_pancake": 0.88, "rolling_dough
 _CLOUD_EXTS = (".ply", ".pcd", ".obj", ".xyz", ".off", ".stl")
 
 
+def _own_seconds(seconds: dict) -> float:
+    """A task's own stages of one projection (the shared seeding, fitting and candidates apart;
+    result files written before the ``result`` stage was timed lack it)."""
+    return seconds["task_function"] + seconds["refine"] + seconds.get("result", 0.0)
+
+
 def find_labelled_tools(dataset_dir: str | os.PathLike, labels_dir: str | os.PathLike | None = None,
                         tasks: Sequence[str] | None = None) -> tuple[list[str], dict[str, Path], dict[str, float],
                                                                      dict[str, dict[str, int]]]:
@@ -105,8 +111,7 @@ def evaluate(dataset_dir: str | os.PathLike, labels_dir: str | os.PathLike | Non
         raws[t] = np.array([res[n]["tasks"][t]["score"] for n in names])
         trues[t] = np.array([labels[t][n] for n in names])
         per_task[t] = task_metrics(preds[t], trues[t], raws[t])
-        per_task[t]["seconds"] = float(np.mean([res[n]["tasks"][t]["seconds"]["task_function"]
-                                                + res[n]["tasks"][t]["seconds"]["refine"] for n in names]))
+        per_task[t]["seconds"] = float(np.mean([_own_seconds(res[n]["tasks"][t]["seconds"]) for n in names]))
         per_task[t]["tools"] = {n: {"true": int(g), "predicted": int(p), "score": float(r)}
                                 for n, g, p, r in zip(names, trues[t], preds[t], raws[t])}
         secs[t] = per_task[t]["seconds"]

@@ -168,24 +168,28 @@ def vote(fit: np.ndarray, raw: np.ndarray, weights: tuple[float, float] = DEFAUL
 def _regions_on_cloud(points: np.ndarray, grasp: pt.Superquadric, action: pt.Superquadric, single: bool,
                       key: jax.Array) -> tuple[np.ndarray, np.ndarray]:
     """Indices of the cloud points nearest to each part (points far from both are left out)."""
+    from scipy.spatial import cKDTree
+
     kg, ka = jax.random.split(key)
     Sg = np.asarray(pt.sample_surface(grasp, kg, 512).points)
     Sa = np.asarray(pt.sample_surface(action, ka, 512).points)
-
-    def nearest(S):
-        out = np.empty(len(points))
-        for s in range(0, len(points), 8192):
-            blk = points[s:s + 8192]
-            out[s:s + 8192] = np.sqrt(((blk[:, None, :] - S[None]) ** 2).sum(-1).min(1))
-        return out
-
-    dg, da = nearest(Sg), nearest(Sa)
+    # a k-d tree of the 512 samples: 0.4 s per task on a 5.5k-point scan by broadcasting
+    # (N, 512, 3) differences, a few ms this way (the same exact distances)
+    dg, da = cKDTree(Sg).query(points)[0], cKDTree(Sa).query(points)[0]
     d = np.minimum(dg, da)
     near = d <= max(3.0 * np.median(d), 0.005)
     if single:
         idx = np.flatnonzero(near)
         return idx, idx
     return np.flatnonzero(near & (dg <= da)), np.flatnonzero(near & (da < dg))
+
+
+@jax.jit
+def _winner(grasp: pt.Superquadric, action: pt.Superquadric, mass: jax.Array):
+    """The winning p-tool, its 25-number vector and its mass properties (canonical frame), in
+    one compiled call (op by op they took ~0.15 s per task)."""
+    ptool = pt.PTool.from_superquadrics(grasp, action, mass)
+    return ptool, ptool.to_vector(), ptool.mass_properties()
 
 
 def _task_pose(vector: np.ndarray, rotation: np.ndarray, translation: np.ndarray, task: str) -> np.ndarray:
@@ -264,18 +268,17 @@ def _assess(shared: _Shared, task: str | TaskFunctionLike, mass: float, weights:
             best_raw, best_fit, best_vote = float(ref.raw[j]), float(ref.fit[j]), float(ref.vote[j])
             single = False
     t2 = time.perf_counter()
-    ptool = pt.PTool.from_superquadrics(g_sq, a_sq, mass)
-    if single:
-        ptool = pt.PTool.from_superquadrics(g_sq, a_sq.replace(centre=g_sq.centre), mass)
-    vector = np.asarray(ptool.to_vector())
-    mp = ptool.mass_properties()
+    # a single-part p-tool: the action part is the grasp part (its centre on the grasp's)
+    ptool, vector, mp = _winner(g_sq, a_sq.replace(centre=g_sq.centre) if single else a_sq,
+                                jnp.asarray(mass, jnp.float64))
+    vector = np.asarray(vector)
     R, t = np.asarray(ptool.rotation), np.asarray(ptool.translation)
     gi, ai = _regions_on_cloud(shared.points, g_sq, a_sq, single, key)
     alternatives = [
         Alternative(c.vectors[i], float(raw[i]), int(tf.category(raw[i])), float(c.fit[i]), float(votes[i]))
         for i in order[1: top_k + 1] if np.isfinite(votes[i])
     ]
-    seconds = dict(shared.seconds, task_function=t1 - t0, refine=t2 - t1, total=0.0)
+    seconds = dict(shared.seconds, task_function=t1 - t0, refine=t2 - t1, result=time.perf_counter() - t2, total=0.0)
     seconds["total"] = sum(seconds.values())
     return ProjectionResult(
         task=name, category=int(tf.category(best_raw)), score=best_raw, vote=best_vote, fit_score=best_fit,

@@ -143,6 +143,33 @@ def test_project_finds_handle_and_head(hammer, result):
     assert len(r.alternatives) == 5 and all(a.vote <= r.vote + 1e-12 for a in r.alternatives)
 
 
+def test_regions_are_the_points_nearest_each_part(hammer):
+    """The regions on the cloud: points within 3x the median distance (at least 5 mm) of the
+    nearer part, each to the part it is nearer to; checked against brute-force distances."""
+    from project._project import _regions_on_cloud
+
+    pts, _ = hammer
+    pts = np.concatenate([pts, [[0.3, 0.3, 0.3]]])  # a far point belongs to neither
+    key = jax.random.key(5)
+    gi, ai = _regions_on_cloud(pts, HANDLE, HEAD, False, key)
+    kg, ka = jax.random.split(key)
+    d = [np.sqrt(((pts[:, None] - np.asarray(pt.sample_surface(s, k, 512).points)[None]) ** 2).sum(-1)).min(1)
+         for s, k in ((HANDLE, kg), (HEAD, ka))]
+    near = np.minimum(*d) <= max(3 * np.median(np.minimum(*d)), 0.005)
+    np.testing.assert_array_equal(gi, np.flatnonzero(near & (d[0] <= d[1])))
+    np.testing.assert_array_equal(ai, np.flatnonzero(near & (d[1] < d[0])))
+    assert len(pts) - 1 not in gi and len(pts) - 1 not in ai
+    same, _ = _regions_on_cloud(pts, HANDLE, HEAD, True, key)
+    np.testing.assert_array_equal(same, np.flatnonzero(near))
+
+
+def test_result_times_every_stage(result):
+    s = result.seconds
+    assert {"seed_and_fit", "candidates", "task_function", "refine", "result"} <= set(s)
+    assert all(v >= 0 for v in s.values())
+    assert s["total"] == pytest.approx(sum(v for k, v in s.items() if k != "total"))
+
+
 def test_project_is_deterministic_and_translation_equivariant(hammer, result):
     pts, _ = hammer
     again = project.project(pts, ReachTask(), 0.5, seed=0, **SMALL)
