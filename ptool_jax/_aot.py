@@ -135,7 +135,7 @@ def exported(jitted: Callable, static_argnames: tuple[str, ...] = ()) -> Callabl
 
     def call(*args, **static):
         root = _state["dir"]
-        if root is None:
+        if root is None or jax.config.jax_disable_jit:  # off, or debugging op by op
             return jitted(*args, **static)
         if set(static) - set(static_argnames):
             raise TypeError(f"{name}: keyword arguments other than {static_argnames}: {sorted(static)}")

@@ -97,6 +97,14 @@ def test_disabled_is_plain_jit(monkeypatch, tmp_path):
     assert not list(tmp_path.iterdir())
 
 
+def test_debugging_without_jit_runs_the_python_code(store):
+    """Under ``jax.disable_jit()`` the function runs op by op, as it would without the store."""
+    call = _aot.exported(_program, static_argnames=("n",))
+    with jax.disable_jit():
+        call(*_args(), n=16)
+    assert not list(store.glob("*/*.jax"))
+
+
 def test_the_key_follows_the_source(monkeypatch):
     """Editing a file of any of the packages changes the key (a stale program is never loaded)."""
     from pathlib import Path
