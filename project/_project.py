@@ -19,7 +19,7 @@ import numpy as np
 
 import ptool_jax as pt
 
-from ._candidates import CandidateSet, build_candidates
+from ._candidates import CandidateSet, _ptools, build_candidates
 from ._defaults import DEFAULT_WEIGHTS
 from ._gradient import GradientConfig, refine
 from ._seeding import SeedConfig, seed_regions
@@ -259,8 +259,8 @@ def _assess(shared: _Shared, task: str | TaskFunctionLike, mass: float, weights:
                      task_range=(raw[inside].min(), raw[inside].max()),
                      fit_range=(c.fit[inside].min(), c.fit[inside].max()),
                      output_bounds=tf.output_bounds() if hasattr(tf, "output_bounds") else None, config=gradient)
-        ok = _domain(tf, np.asarray(jax.vmap(lambda g, a: pt.PTool.from_superquadrics(g, a, mass).features())(
-            ref.grasp, ref.action)))
+        # the refined p-tools' features in one compiled call (op by op: ~0.25 s per task)
+        ok = _domain(tf, np.asarray(_ptools(ref.grasp, ref.action, jnp.asarray(mass, jnp.float64))[1]))
         j = int(np.argmax(np.where(ok, ref.vote, -np.inf)))
         if ok[j] and ref.vote[j] > best_vote:
             g_sq = jax.tree.map(lambda v: v[j], ref.grasp)
