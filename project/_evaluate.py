@@ -12,6 +12,7 @@ import numpy as np
 from ._dataset import project_dataset
 from ._defaults import DEFAULT_WEIGHTS
 from ._metrics import constant_baselines, random_baseline, task_metrics
+from ._project import task_seconds
 from ._task_functions import TASK_NAMES
 
 __all__ = ["find_labelled_tools", "evaluate", "PAPER_METRIC1"]
@@ -21,12 +22,6 @@ PAPER_METRIC1 = {"hammering_nail": 0.94, "lifting_pancake": 0.88, "rolling_dough
                  "scooping_grains": 0.92}
 
 _CLOUD_EXTS = (".ply", ".pcd", ".obj", ".xyz", ".off", ".stl")
-
-
-def _own_seconds(seconds: dict) -> float:
-    """A task's own stages of one projection (the shared seeding, fitting and candidates apart;
-    result files written before the ``result`` stage was timed lack it)."""
-    return seconds["task_function"] + seconds["refine"] + seconds.get("result", 0.0)
 
 
 def find_labelled_tools(dataset_dir: str | os.PathLike, labels_dir: str | os.PathLike | None = None,
@@ -111,7 +106,7 @@ def evaluate(dataset_dir: str | os.PathLike, labels_dir: str | os.PathLike | Non
         raws[t] = np.array([res[n]["tasks"][t]["score"] for n in names])
         trues[t] = np.array([labels[t][n] for n in names])
         per_task[t] = task_metrics(preds[t], trues[t], raws[t])
-        per_task[t]["seconds"] = float(np.mean([_own_seconds(res[n]["tasks"][t]["seconds"]) for n in names]))
+        per_task[t]["seconds"] = float(np.mean([task_seconds(res[n]["tasks"][t]["seconds"]) for n in names]))
         per_task[t]["tools"] = {n: {"true": int(g), "predicted": int(p), "score": float(r)}
                                 for n, g, p, r in zip(names, trues[t], preds[t], raws[t])}
         secs[t] = per_task[t]["seconds"]

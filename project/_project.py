@@ -192,6 +192,12 @@ def _winner(grasp: pt.Superquadric, action: pt.Superquadric, mass: jax.Array):
     return ptool, ptool.to_vector(), ptool.mass_properties()
 
 
+def task_seconds(seconds: dict[str, float]) -> float:
+    """A task's own stages of one projection's ``seconds`` (the shared seeding, fitting and
+    candidates apart; result files written before the ``result`` stage was timed lack it)."""
+    return seconds["task_function"] + seconds["refine"] + seconds.get("result", 0.0)
+
+
 def _task_pose(vector: np.ndarray, rotation: np.ndarray, translation: np.ndarray, task: str) -> np.ndarray:
     """``(4, 4)`` cloud -> task frame (grasp centre at the origin, action part as the task needs)."""
     from sims_mjx import task_rotation

@@ -64,9 +64,11 @@ def _describe_sq(sq) -> str:
 
 
 def _print_result(r, n_points: int) -> None:
+    from ._project import task_seconds
+
     print(f"{r.task}: category {r.category} ({_CATEGORY_NAMES[r.category]}), score {r.score:.4g}, "
           f"fit {r.fit_score * 1e3:.1f} mm, {r.n_in_domain} of {r.n_candidates} candidates in the task function's "
-          f"domain, {r.seconds['task_function'] + r.seconds['refine'] + r.seconds['result']:.1f} s")
+          f"domain, {task_seconds(r.seconds):.1f} s")
     if r.n_in_domain == 0:
         print("  warning: no candidate lies within the task function's training data; the score is an "
               "extrapolation")

@@ -32,7 +32,7 @@ from typing import Any, Callable
 
 import jax
 
-__all__ = ["enable", "disable", "exported"]
+__all__ = ["enable", "exported"]
 
 _state: dict[str, Any] = {"dir": None}
 _programs: dict[str, Callable] = {}  # file key -> jitted call of the exported program
@@ -48,11 +48,6 @@ def enable(path: str | os.PathLike) -> None:
     except ImportError:
         return
     _state["dir"] = Path(path)
-
-
-def disable() -> None:
-    """Back to plain ``jax.jit`` (programs already loaded in this process stay loaded)."""
-    _state["dir"] = None
 
 
 #: The packages whose source a program may run (a program of ``project`` calls ``ptool_jax``).
