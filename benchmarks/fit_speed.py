@@ -98,7 +98,7 @@ def main(argv=None) -> dict:
         sub = np.asarray(res.subfit)
         ptool[str(B)] = {
             "batch": B,
-            "block_size": pt._fit._block_size(B, workers),
+            "blocks": {str(b): pt._fit._block_plan(B, workers).count(b) for b in pt._fit.BLOCK_SIZES},
             "fits_per_s": B / best,
             "fits_per_s_per_core": B / best / workers,
             "ms_per_fit": 1000.0 * best / B,
@@ -108,16 +108,17 @@ def main(argv=None) -> dict:
             "median_fit_score_m": float(np.median(np.asarray(res.fit_score))),
             "subfit_counts": {k: int(np.sum(sub == j)) for j, k in enumerate(pt.SUBFITS)},
         }
-        log(f"ptool batch {B:5d} (block {ptool[str(B)]['block_size']:2d}): {B / best:8.1f} fits/s  "
+        log(f"ptool batch {B:5d} (blocks {ptool[str(B)]['blocks']}): {B / best:8.1f} fits/s  "
             f"first call {first:.2f} s, timed {best:.3f} s")
 
-    # compile time per block size: the first batch that needed it
+    # compile time of the block sizes a batch was the first to need
     compile_s, seen = {}, set()
     for B in batches:
-        bs = ptool[str(B)]["block_size"]
-        if bs not in seen:
-            seen.add(bs)
-            compile_s[f"block_{bs}"] = {"batch": B, "compile_s": ptool[str(B)]["first_minus_timed_s"]}
+        new = sorted(int(b) for b, n in ptool[str(B)]["blocks"].items() if n and int(b) not in seen)
+        if new:
+            seen.update(new)
+            compile_s["blocks_" + "_".join(map(str, new))] = {"batch": B,
+                                                              "compile_s": ptool[str(B)]["first_minus_timed_s"]}
 
     n_sc = min(a.n_scipy, len(clouds))
     scipy_trf_fit(clouds[0])  # warm-up

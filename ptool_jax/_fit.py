@@ -36,8 +36,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._aot import exported
-from ._lm import _weighted_median, lm_minimise
+from ._lm import lm_minimise
 from ._nearest import FAR_POINT, nearest
+from ._order import masked_quantile, smallest, valid_first, weighted_median
 from ._residuals import (_B, _E, _K, _LOGA, _T, _W, ellipsoid_jacobian, ellipsoid_residuals, local_points,
                          paraboloid_jacobian, paraboloid_local, paraboloid_residuals, undeform)
 from ._rotation import matrix_to_euler_zyz, rot_z, rotvec_to_matrix
@@ -209,7 +210,7 @@ def _truncate_rim(x: jax.Array, R0: jax.Array, qT: jax.Array, w: jax.Array) -> j
     p = local_points(x, R0, qT)
     z = p[2]
     r = jnp.abs(paraboloid_local(p, x, rim=False))
-    near = (w > 0) & (r <= jnp.maximum(RIM_SPREADS * 1.4826 * _weighted_median(r, w), RIM_FLOOR))
+    near = (w > 0) & (r <= jnp.maximum(RIM_SPREADS * 1.4826 * weighted_median(r, w), RIM_FLOOR))
     zmax = jnp.max(jnp.where(near, z, -jnp.inf))
     s = jnp.clip(zmax / a[2], 0.1, 10.0)
     la = x[_LOGA] + jnp.log(s) * jnp.array([e[0] / 2, e[0] / 2, 1.0])
@@ -291,8 +292,8 @@ def _trimmed_cost(r: jax.Array, w: jax.Array, keep: float = 0.7) -> jax.Array:
     """Mean of the smallest ``keep`` fraction of squared residuals (comparable across starts)."""
     n = jnp.sum(w > 0)
     k = jnp.maximum(jnp.floor(keep * n).astype(jnp.int32), 1)
-    srt = jnp.sort(jnp.where(w > 0, r * r, jnp.inf))
-    return jnp.sum(jnp.where(jnp.arange(r.shape[0]) < k, srt, 0.0)) / k
+    srt = smallest(jnp.where(w > 0, r * r, jnp.inf), int(np.floor(keep * r.shape[0])) + 1)
+    return jnp.sum(jnp.where(jnp.arange(srt.shape[0]) < k, srt, 0.0)) / k
 
 
 # ----------------------------------------------------------------------------- the fit
@@ -323,14 +324,8 @@ def _sparse_point_filter(points: jax.Array, mask: jax.Array, factor: float = 3.0
     others = jnp.where(mask[:, None] > 0, points, jnp.asarray(FAR_POINT, points.dtype))
     nn = jnp.sqrt(nearest(points, others, exclude_self=True)[0])
     valid = mask > 0
-    med = _masked_quantile(nn, valid, 0.5)
+    med = masked_quantile(nn, valid, 0.5)
     return (valid & (nn <= factor * med)).astype(points.dtype)
-
-
-def _masked_quantile(v: jax.Array, valid: jax.Array, q: float) -> jax.Array:
-    s = jnp.sort(jnp.where(valid, v, jnp.inf))
-    n = jnp.sum(valid)
-    return s[jnp.clip(jnp.round(q * (n - 1)).astype(jnp.int32), 0, v.shape[0] - 1)]
 
 
 def _pca_frame(points: jax.Array, mask: jax.Array):
@@ -344,8 +339,8 @@ def _pca_frame(points: jax.Array, mask: jax.Array):
     V = V.at[:, 2].multiply(jnp.sign(jnp.linalg.det(V)))
     q = (points - mu) @ V
     valid = mask > 0
-    lo = jnp.stack([_masked_quantile(q[:, i], valid, 0.02) for i in range(3)])
-    hi = jnp.stack([_masked_quantile(q[:, i], valid, 0.98) for i in range(3)])
+    lo = jnp.stack([masked_quantile(q[:, i], valid, 0.02) for i in range(3)])
+    hi = jnp.stack([masked_quantile(q[:, i], valid, 0.98) for i in range(3)])
     half = jnp.maximum(0.5 * (hi - lo), 1e-9)
     L = jnp.max(half)
     centre = 0.5 * (hi + lo)
@@ -513,7 +508,7 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
     mu, V, L, q, half = _pca_frame(points, inl)
     q = (points - mu) @ V / L
     # valid rows first (stable order): the first m feed the LM, the first m0 the coarse stage
-    order = jnp.argsort(1 - inl, stable=True)
+    order = valid_first(inl)
     m = min(config.n_lm_points, points.shape[0])
     m0 = min(config.n_coarse_points, m)
     q_lm, w_lm = q[order[:m]], inl[order[:m]]
@@ -634,23 +629,43 @@ def _select(mask: jax.Array, sqs: Superquadric, scores: jax.Array, inlier_scores
     return FitResult(sq, scores[best], sqs, scores, best, jnp.sum(mask > 0).astype(jnp.int32))
 
 
-def _score(points: jax.Array, mask: jax.Array, inl: jax.Array, solved: _Solved,
-           config: FitConfig) -> tuple[jax.Array, jax.Array]:
-    """Phase 3 of :func:`fit_points`: the paper's ``D(P,S) + D(S,P)`` of each sub-fit, with
-    ``S`` as large as the cloud's size limit, on all valid points and on the inliers: ``(4,)``
-    each. One sub-fit after the other (an ``(N, N)`` distance matrix each; batched, such
-    tensors are several times slower on CPU), each sampled as what it is (no deformation
-    a sub-fit does not have)."""
-    mask = mask.astype(points.dtype)
-    out = []
+class _Samples(NamedTuple):
+    """The surface samples behind the scores of phase 3, one per result slot (internal)."""
+
+    points: jax.Array  # (4, n_points, 3) cloud frame
+    normals: jax.Array  # (4, n_points, 3) outward unit normals (zeros unless select="points")
+    spacing: jax.Array  # (4,) sqrt(area / n_points): the side of one sample's share (m)
+
+
+def _samples(solved: _Solved, config: FitConfig) -> _Samples:
+    """Phase 3a of :func:`fit_points`: a surface sample of ``config.n_points`` points of each
+    sub-fit, each sampled as what it is (no deformation a sub-fit does not have). Cheap and
+    elementwise, so it is ``vmap``-ed over a block of clouds (2.5x faster than one cloud at a
+    time, measured)."""
+    n, pts, nrm, spacing = config.n_points, [], [], []
     for j, variant in enumerate(_slot_variants(config)):
-        sq, n = jax.tree.map(lambda v, j=j: v[j], solved.sqs), config.n_points
+        sq = jax.tree.map(lambda v, j=j: v[j], solved.sqs)
         if config.select == "points":
             S, N, area = _sample_points_normals(sq, solved.keys[j], n, SCORE_GRID, variant)
-            out.append(_scores(points, mask, inl, S, config.select, N, jnp.sqrt(area / n)))
+            spacing.append(jnp.sqrt(area / n))
         else:
-            out.append(_scores(points, mask, inl, _sample_points(sq, solved.keys[j], n, SCORE_GRID, variant),
-                               config.select))
+            S = _sample_points(sq, solved.keys[j], n, SCORE_GRID, variant)
+            N = jnp.zeros_like(S)
+            spacing.append(jnp.zeros((), S.dtype))
+        pts.append(S)
+        nrm.append(N)
+    return _Samples(jnp.stack(pts), jnp.stack(nrm), jnp.stack(spacing))
+
+
+def _score(points: jax.Array, mask: jax.Array, inl: jax.Array, samples: _Samples,
+           config: FitConfig) -> tuple[jax.Array, jax.Array]:
+    """Phase 3b of :func:`fit_points`: the paper's ``D(P,S) + D(S,P)`` of each sub-fit, with
+    ``S`` its sample of phase 3a (as large as the cloud's size limit), on all valid points and
+    on the inliers: ``(4,)`` each. One sub-fit after the other (an ``(N, N)`` distance matrix
+    each; batched, such tensors are several times slower on CPU)."""
+    mask = mask.astype(points.dtype)
+    out = [_scores(points, mask, inl, samples.points[j], config.select, samples.normals[j], samples.spacing[j])
+           for j in range(samples.points.shape[0])]
     return jnp.stack([o[0] for o in out]), jnp.stack([o[1] for o in out])
 
 
@@ -670,7 +685,7 @@ def fit_points(points: jax.Array, mask: jax.Array, key: jax.Array, config: FitCo
     config.check()
     inl = _inliers(points, mask, config)
     solved = _solve(points, inl, key, config)
-    scores, inlier_scores = _score(points, mask, inl, solved, config)
+    scores, inlier_scores = _score(points, mask, inl, _samples(solved, config), config)
     return _select(mask, solved.sqs, scores, inlier_scores, config)
 
 
@@ -707,13 +722,14 @@ def _fit_batch_program(points: jax.Array, mask: jax.Array, keys: jax.Array, conf
     The LM solver (phase 2, at most ``n_lm_points`` points per cloud) is ``vmap``-ed over
     the clouds: its many small operations then run once for the whole block (measured on
     2 cores: the solver 2.5x and the whole fit 1.5x faster per cloud in blocks of 16 than
-    one cloud at a time). The phases with an
+    one cloud at a time), and so are the scores' surface samples. The phases with an
     ``(N, N)`` distance matrix (outlier filter, scores) go one cloud at a time
     (``lax.map``): batched, those tensors are several times slower on CPU.
     """
     inl = jax.lax.map(lambda a: _inliers(a[0], a[1], config), (points, mask))
     solved = jax.vmap(lambda p, w, k: _solve(p, w, k, config))(points, inl, keys)
-    scores, inlier_scores = jax.lax.map(lambda a: _score(*a, config), (points, mask, inl, solved))
+    samples = jax.vmap(lambda s: _samples(s, config))(solved)
+    scores, inlier_scores = jax.lax.map(lambda a: _score(*a, config), (points, mask, inl, samples))
     return jax.vmap(lambda w, s, sc, isc: _select(w, s, sc, isc, config))(mask, solved.sqs, scores, inlier_scores)
 
 
@@ -728,18 +744,37 @@ def _workers() -> int:
 
 #: Block sizes (clouds per compiled call): two fixed ones, so any batch size reuses at
 #: most two compilations. The solver is vmapped over a block, which pays up to about
-#: 16 clouds (measured per cloud: blocks of 16 1.5x faster than blocks of 4, blocks of 32
-#: slower again); a batch uses the largest block that still gives every core work, and a
-#: batch of under 4 clouds per core one padded block of 4. There is no block of 1: a lone
-#: cloud in a block of 4 took 114 ms against 70 ms alone (2 cores, measured), and every
-#: program size costs a compile of 40-50 s (trace included) in a fresh process.
+#: 16 clouds (measured per cloud: blocks of 16 1.5x faster than blocks of 4, 1.26x since the
+#: fit's sorts went (2026-12-18, one core); blocks of 32 slower again). There is no block of 1: a lone cloud in a block of 4 took 114 ms against
+#: 70 ms alone (2 cores, measured), and every program size costs a compile of 40-50 s
+#: (trace included) in a fresh process without the compile cache.
 BLOCK_SIZES = (4, 16)
+#: Time per cloud in a block of 4 relative to one in a block of 16 (the plan's cost model).
+SMALL_BLOCK_COST = 1.25
 
 
-def _block_size(n_clouds: int, workers: int) -> int:
-    """Clouds per compiled call for a batch of ``n_clouds`` on ``workers`` cores (:data:`BLOCK_SIZES`)."""
-    per_worker = -(-n_clouds // workers)
-    return max([b for b in BLOCK_SIZES if b <= per_worker] or [BLOCK_SIZES[0]])
+def _block_plan(n_clouds: int, workers: int) -> tuple[int, ...]:
+    """The block sizes (:data:`BLOCK_SIZES`, large ones first) that fit ``n_clouds`` on
+    ``workers`` cores soonest: blocks go to whichever core is free, and the tail of large
+    blocks is filled with small ones instead of one padded large block (200 clouds on 2 cores:
+    12 x 16 + 2 x 4, each core 6 large and 1 small block, where 13 x 16 left one core a whole
+    block behind). Costs: a cloud in a small block :data:`SMALL_BLOCK_COST`, in a large one 1;
+    ties go to fewer blocks."""
+    small, large = BLOCK_SIZES
+    best = None
+    for n_large in range(-(-n_clouds // large) + 1):
+        rest = max(n_clouds - n_large * large, 0)
+        plan = (large,) * n_large + (small,) * -(-rest // small)
+        if n_large * large - large >= n_clouds:
+            break  # a whole large block of padding
+        done = [0.0] * workers
+        for b in plan:  # list scheduling in submission order
+            i = done.index(min(done))
+            done[i] += b * (1.0 if b == large else SMALL_BLOCK_COST)
+        key = (max(done), len(plan))
+        if best is None or key < best[0]:
+            best = (key, plan)
+    return best[1]
 
 
 def fit_superquadrics(
@@ -755,7 +790,7 @@ def fit_superquadrics(
 
     Clouds are validated, downsampled to ``config.n_points`` (random subset), padded
     with a mask and fitted in blocks by one jit-compiled computation per block size
-    (:data:`BLOCK_SIZES`; the last block is padded), ``workers`` blocks at a time on
+    (:data:`BLOCK_SIZES`, :func:`_block_plan`; the last block is padded), ``workers`` blocks at a time on
     separate cores (default: all). Cloud ``i`` gets the key ``fold_in(key, i)``, so
     results do not depend on the batch layout or the number of cores, up to rounding
     (a vmapped block orders the solver's float32 arithmetic differently: ~0.1% of the
@@ -783,22 +818,22 @@ def fit_superquadrics(
     P = np.concatenate([p for p, _ in PM])
     M = np.concatenate([m for _, m in PM])
     workers = workers or _workers()
-    block = _block_size(B, workers)
-    n_blocks = -(-B // block)
-    pad = n_blocks * block - B
+    plan = _block_plan(B, workers)
+    starts = np.cumsum((0,) + plan)
+    pad = int(starts[-1]) - B
     P = np.concatenate([P, np.repeat(P[:1], pad, 0)])
     M = np.concatenate([M, np.repeat(M[:1], pad, 0)])
     ckeys = jnp.concatenate([ckeys, jnp.repeat(ckeys[:1], pad, 0)])
     dt = jnp.dtype(config.dtype)
 
     def run(i):
-        sl = slice(i * block, (i + 1) * block)
+        sl = slice(int(starts[i]), int(starts[i + 1]))
         return jax.block_until_ready(_fit_batch(jnp.asarray(P[sl], dt), jnp.asarray(M[sl], dt), ckeys[sl], config=config))
 
     outs = []
     with ThreadPoolExecutor(workers) as ex:
-        bar = progress_bar(ex.map(run, range(n_blocks)), total=B, enabled=progress, desc="fitting", unit="cloud",
-                           step=block)
+        bar = progress_bar(ex.map(run, range(len(plan))), total=B, enabled=progress, desc="fitting", unit="cloud",
+                           step=plan)
         outs = list(bar)
     res = jax.tree.map(lambda *v: jnp.concatenate(v)[:B], *outs)
     return jax.tree.map(lambda v: v.astype(jnp.float64) if jnp.issubdtype(v.dtype, jnp.floating) else v, res)

@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._carry import tie
+from ._order import weighted_median as _weighted_median
 
 __all__ = ["LMState", "lm_minimise"]
 
@@ -129,11 +130,3 @@ def _solve_spd(A: jax.Array, b: jax.Array) -> jax.Array:
         pivot_row = Ab[k] / Ab[k, k]
         Ab = (Ab - Ab[:, k:k + 1] * pivot_row[None, :]).at[k].set(pivot_row)
     return Ab[:, n]
-
-
-def _weighted_median(v: jax.Array, w: jax.Array) -> jax.Array:
-    """Median of ``v`` over entries with weight > 0 (weights treated as a mask)."""
-    big = jnp.where(w > 0, v, jnp.inf)
-    s = jnp.sort(big)
-    n = jnp.sum(w > 0)
-    return s[jnp.maximum((n - 1) // 2, 0)]

@@ -60,13 +60,22 @@ def nearest(P: jax.Array, S: jax.Array, col_masks: Sequence[jax.Array] = (), *, 
     adds = [jnp.where(w > 0, 0.0, FAR).astype(P.dtype)[:, None] for w in col_masks]
     rows = jnp.arange(N)
 
+    # without column minima, argmin or padding, a block's own points are the (bs, bs) square at rows
+    # k0: only their minima need the self entries masked (the full block's mask took half the
+    # time of the outlier filter, measured)
+    own_square = exclude_self and not col_masks and not pad and not argmin
+    eye = jnp.where(jnp.eye(bs, dtype=bool), FAR, 0.0).astype(P.dtype) if own_square else None
+
     def block(carry, a):
         Sk, k0 = a
         d2 = jnp.maximum(pn[:, None] + jnp.sum(Sk * Sk, 1)[None, :] - 2.0 * P @ Sk.T, 0.0)
-        if exclude_self:
+        if exclude_self and not own_square:
             d2 = d2 + jnp.where(rows[:, None] == k0 + jnp.arange(bs)[None, :], FAR, 0.0).astype(d2.dtype)
         best, idx = carry
         m = jnp.min(d2, axis=1)
+        if own_square:
+            own = jnp.min(jax.lax.dynamic_slice_in_dim(d2, k0, bs, axis=0) + eye, axis=1)
+            m = jax.lax.dynamic_update_slice_in_dim(m, own, k0, axis=0)
         if argmin:
             j = jnp.argmin(d2, axis=1).astype(jnp.int32) + k0
             idx = jnp.where(m < best, j, idx)

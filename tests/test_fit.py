@@ -9,6 +9,7 @@ import pytest
 
 import ptool_jax as pt
 from conftest import random_sq
+from ptool_jax import _fit as F
 from ptool_jax._fit import _fit_batch
 from ptool_jax._metrics import surface_chamfer
 
@@ -123,6 +124,26 @@ def test_results_do_not_depend_on_the_number_of_workers():
     one = pt.fit_superquadrics(clouds, 2, workers=1)
     two = pt.fit_superquadrics(clouds, 2, workers=2)
     np.testing.assert_allclose(np.asarray(one.sq.scale), np.asarray(two.sq.scale), rtol=1e-6)
+
+
+@pytest.mark.parametrize("workers", [1, 2, 3])
+def test_block_plan_covers_the_batch_and_keeps_the_cores_equally_busy(workers):
+    small, large = F.BLOCK_SIZES
+
+    def makespan(plan):  # blocks handed to the first free core, costs of _block_plan
+        done = [0.0] * workers
+        for b in plan:
+            done[done.index(min(done))] += b * (1.0 if b == large else F.SMALL_BLOCK_COST)
+        return max(done)
+
+    for n in range(1, 230):
+        plan = F._block_plan(n, workers)
+        assert set(plan) <= set(F.BLOCK_SIZES) and list(plan) == sorted(plan, reverse=True)
+        assert 0 <= sum(plan) - n < large  # less than one large block of padding
+        # never slower than one block size for the whole batch (the plan before 2026-12-18)
+        for b in F.BLOCK_SIZES:
+            assert makespan(plan) <= makespan((b,) * -(-n // b)) + 1e-9
+    assert F._block_plan(200, 2) == (large,) * 12 + (small,) * 2
 
 
 def test_a_cloud_in_a_vmapped_block_is_fitted_independently_of_its_companions():

@@ -29,10 +29,17 @@ def test_blocked_minima_equal_those_of_the_full_matrix(K, dtype):
     assert row.shape == (450,) and c1.shape == (K,)
 
 
-def test_exclude_self_is_the_nearest_other_point():
-    rng = np.random.default_rng(0)
-    P = jnp.asarray(rng.normal(size=(3 * BLOCK + 11, 3)))
+@pytest.mark.parametrize("N", [BLOCK // 2, 3 * BLOCK, 3 * BLOCK + 11])  # one block, whole blocks (the own
+def test_exclude_self_is_the_nearest_other_point(N):  # square masked alone), padded (the whole block masked)
+    rng = np.random.default_rng(N)
+    P = jnp.asarray(rng.normal(size=(N, 3)))
     row = nearest(P, P, exclude_self=True)[0]
     d2 = np.asarray(pairwise_sq(P, P)) + np.diag(np.full(P.shape[0], FAR))
     np.testing.assert_allclose(row, d2.min(1), rtol=1e-9)
     assert np.all(np.asarray(row) > 0)  # without the exclusion each point would be its own nearest (0)
+    # a duplicated point is its copy's nearest other point, at distance 0
+    Pd = P.at[N - 1].set(P[0])
+    rowd = jax.jit(lambda P: nearest(P, P, exclude_self=True)[0])(Pd)
+    assert float(rowd[0]) < 1e-12 and float(rowd[N - 1]) < 1e-12
+    np.testing.assert_allclose(rowd[1:N - 1], (np.asarray(pairwise_sq(Pd, Pd)) + np.diag(np.full(N, FAR))).min(1)[1:N - 1],
+                               rtol=1e-9)
