@@ -524,7 +524,7 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
             project=lambda x: _limit_extent(x, R0, qq, ww, variant, config.extent),
             jacobian_fn=lambda x: jac(x, R0, qq),
         )
-        return st.x, _trimmed_cost(resid(st.x, R0, qq), ww, keep)
+        return st.x, _trimmed_cost(st.r, ww, keep)
 
     def coarse_score(xs, Rs, kind):
         """The selection score (``config.select``: D(P,S) + D(S,P), or D(P,S) alone) of each

@@ -24,6 +24,8 @@ class LMState(NamedTuple):
     cost: jax.Array  # () robust cost at x under the current scale
     lam: jax.Array  # () damping
     scale: jax.Array  # () Cauchy scale (inf = plain least squares)
+    r: jax.Array  # (M,) residuals at x
+    Jt: jax.Array  # (F, M) their Jacobian at x, transposed, over the free parameters
 
 
 def _robust_cost(r: jax.Array, w: jax.Array, c: jax.Array) -> jax.Array:
@@ -79,8 +81,11 @@ def lm_minimise(
 
     residuals_and_jacobian = forward_mode if jacobian_fn is None else jacobian_fn
 
+    # each trial point gets its residuals and Jacobian at once, and an accepted one keeps them
+    # for the next iteration: one evaluation per iteration instead of the Jacobian at the current
+    # point plus the residuals at the trial one (the same iterates)
     def iteration(state: LMState, _):
-        r, Jt = residuals_and_jacobian(state.x)
+        r, Jt = state.r, state.Jt
         c = state.scale
         # IRLS weights of the Cauchy loss: rho'(r)/r = 1 / (1 + r^2/c^2)
         wr = weights * jnp.where(jnp.isinf(c), 1.0, 1.0 / (1.0 + r * r / jnp.where(jnp.isinf(c), 1.0, c * c)))
@@ -92,7 +97,8 @@ def lm_minimise(
         A = H + jnp.diag(state.lam * (jnp.diag(H) + 1e-9))
         step = -_solve_spd(A, g)
         x_new = clip(state.x.at[idx].add(step))
-        cost_new = _robust_cost(residual_fn(x_new), weights, c)
+        r_new, Jt_new = residuals_and_jacobian(x_new)
+        cost_new = _robust_cost(r_new, weights, c)
         ok = jnp.isfinite(cost_new) & (cost_new < state.cost)
         return (
             LMState(
@@ -100,21 +106,23 @@ def lm_minimise(
                 cost=jnp.where(ok, cost_new, state.cost),
                 lam=jnp.clip(jnp.where(ok, state.lam * 0.3, state.lam * 4.0), 1e-9, 1e9),
                 scale=c,
+                r=jnp.where(ok, r_new, r),
+                Jt=jnp.where(ok, Jt_new, Jt),
             ),
             None,
         )
 
     def stage(state: LMState, k):
-        r = residual_fn(state.x)
-        mad = _weighted_median(jnp.abs(r), weights) * 1.4826
+        mad = _weighted_median(jnp.abs(state.r), weights) * 1.4826
         c = jnp.where((k < robust_from) | (not robust), jnp.inf, jnp.maximum(2.5 * mad, 1e-6))
-        state = LMState(state.x, _robust_cost(r, weights, c), state.lam, c)
+        state = state._replace(cost=_robust_cost(state.r, weights, c), scale=c)
         state, _ = jax.lax.scan(iteration, state, None, length=n_inner)
         return state, None
 
     x0 = clip(x0)
     inf = jnp.asarray(jnp.inf, x0.dtype)
-    init = tie(LMState(x0, inf, jnp.asarray(1e-3, x0.dtype), inf), x0[0])  # batched from the start (._carry)
+    r0, Jt0 = residuals_and_jacobian(x0)
+    init = tie(LMState(x0, inf, jnp.asarray(1e-3, x0.dtype), inf, r0, Jt0), x0[0])  # batched from the start (._carry)
     state, _ = jax.lax.scan(stage, init, jnp.arange(n_stages))
     return state
 
