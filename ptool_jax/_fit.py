@@ -745,36 +745,24 @@ def _workers() -> int:
 #: Block sizes (clouds per compiled call): two fixed ones, so any batch size reuses at
 #: most two compilations. The solver is vmapped over a block, which pays up to about
 #: 16 clouds (measured per cloud: blocks of 16 1.5x faster than blocks of 4, 1.26x since the
-#: fit's sorts went (2026-12-18, one core); blocks of 32 slower again). There is no block of 1: a lone cloud in a block of 4 took 114 ms against
-#: 70 ms alone (2 cores, measured), and every program size costs a compile of 40-50 s
-#: (trace included) in a fresh process without the compile cache.
+#: fit's sorts went (2026-12-18, one core); blocks of 32 slower again); a batch uses the
+#: largest block that still gives every core work, and a batch of under 4 clouds per core
+#: one padded block of 4. There is no block of 1: a lone cloud in a block of 4 took 114 ms
+#: against 70 ms alone (2 cores, measured), and every program size costs a compile of
+#: 40-60 s (trace included) in a fresh process without the compile cache. Filling the tail of
+#: a batch with blocks of 4 (200 clouds: 12 x 16 + 2 x 4 instead of 13 x 16, so both cores
+#: finish together) was about 8% faster at batch 200 once compiled, but compiled the second
+#: program in a fresh process: ``ptool demo`` with an empty cache took 141-154 s instead of
+#: 88 (2026-12-18), so one block size per batch it is.
 BLOCK_SIZES = (4, 16)
-#: Time per cloud in a block of 4 relative to one in a block of 16 (the plan's cost model).
-SMALL_BLOCK_COST = 1.25
 
 
 def _block_plan(n_clouds: int, workers: int) -> tuple[int, ...]:
-    """The block sizes (:data:`BLOCK_SIZES`, large ones first) that fit ``n_clouds`` on
-    ``workers`` cores soonest: blocks go to whichever core is free, and the tail of large
-    blocks is filled with small ones instead of one padded large block (200 clouds on 2 cores:
-    12 x 16 + 2 x 4, each core 6 large and 1 small block, where 13 x 16 left one core a whole
-    block behind). Costs: a cloud in a small block :data:`SMALL_BLOCK_COST`, in a large one 1;
-    ties go to fewer blocks."""
-    small, large = BLOCK_SIZES
-    best = None
-    for n_large in range(-(-n_clouds // large) + 1):
-        rest = max(n_clouds - n_large * large, 0)
-        plan = (large,) * n_large + (small,) * -(-rest // small)
-        if n_large * large - large >= n_clouds:
-            break  # a whole large block of padding
-        done = [0.0] * workers
-        for b in plan:  # list scheduling in submission order
-            i = done.index(min(done))
-            done[i] += b * (1.0 if b == large else SMALL_BLOCK_COST)
-        key = (max(done), len(plan))
-        if best is None or key < best[0]:
-            best = (key, plan)
-    return best[1]
+    """The blocks (sizes of :data:`BLOCK_SIZES`) that fit ``n_clouds`` on ``workers`` cores: the
+    largest size that still gives every core a block, the last block padded."""
+    per_worker = -(-n_clouds // workers)
+    size = max([b for b in BLOCK_SIZES if b <= per_worker] or [BLOCK_SIZES[0]])
+    return (size,) * -(-n_clouds // size)
 
 
 def fit_superquadrics(

@@ -127,23 +127,15 @@ def test_results_do_not_depend_on_the_number_of_workers():
 
 
 @pytest.mark.parametrize("workers", [1, 2, 3])
-def test_block_plan_covers_the_batch_and_keeps_the_cores_equally_busy(workers):
+def test_block_plan_covers_the_batch_with_one_block_size(workers):
     small, large = F.BLOCK_SIZES
-
-    def makespan(plan):  # blocks handed to the first free core, costs of _block_plan
-        done = [0.0] * workers
-        for b in plan:
-            done[done.index(min(done))] += b * (1.0 if b == large else F.SMALL_BLOCK_COST)
-        return max(done)
-
     for n in range(1, 230):
         plan = F._block_plan(n, workers)
-        assert set(plan) <= set(F.BLOCK_SIZES) and list(plan) == sorted(plan, reverse=True)
-        assert 0 <= sum(plan) - n < large  # less than one large block of padding
-        # never slower than one block size for the whole batch (the plan before 2026-12-18)
-        for b in F.BLOCK_SIZES:
-            assert makespan(plan) <= makespan((b,) * -(-n // b)) + 1e-9
-    assert F._block_plan(200, 2) == (large,) * 12 + (small,) * 2
+        assert len(set(plan)) == 1 and plan[0] in F.BLOCK_SIZES
+        assert 0 <= sum(plan) - n < plan[0]  # padding only in the last block
+        # every core gets a block where the batch allows one
+        assert len(plan) >= min(workers, -(-n // small))
+    assert F._block_plan(200, 2) == (large,) * 13 and F._block_plan(3, 2) == (small,)
 
 
 def test_a_cloud_in_a_vmapped_block_is_fitted_independently_of_its_companions():
