@@ -98,7 +98,7 @@ def main(argv=None) -> dict:
         sub = np.asarray(res.subfit)
         ptool[str(B)] = {
             "batch": B,
-            "blocks": {str(b): pt._fit._block_plan(B, workers).count(b) for b in pt._fit.BLOCK_SIZES},
+            "blocks": {str(b): -(-B // b) if b == pt._fit._block_size(B, workers) else 0 for b in pt._fit.BLOCK_SIZES},
             "fits_per_s": B / best,
             "fits_per_s_per_core": B / best / workers,
             "ms_per_fit": 1000.0 * best / B,

@@ -633,8 +633,8 @@ class _Samples(NamedTuple):
     """The surface samples behind the scores of phase 3, one per result slot (internal)."""
 
     points: jax.Array  # (4, n_points, 3) cloud frame
-    normals: jax.Array  # (4, n_points, 3) outward unit normals (zeros unless select="points")
-    spacing: jax.Array  # (4,) sqrt(area / n_points): the side of one sample's share (m)
+    normals: jax.Array | None  # (4, n_points, 3) outward unit normals (select="points" only)
+    spacing: jax.Array | None  # (4,) sqrt(area / n_points): the side of one sample's share (m; same)
 
 
 def _samples(solved: _Solved, config: FitConfig) -> _Samples:
@@ -647,14 +647,14 @@ def _samples(solved: _Solved, config: FitConfig) -> _Samples:
         sq = jax.tree.map(lambda v, j=j: v[j], solved.sqs)
         if config.select == "points":
             S, N, area = _sample_points_normals(sq, solved.keys[j], n, SCORE_GRID, variant)
+            nrm.append(N)
             spacing.append(jnp.sqrt(area / n))
         else:
             S = _sample_points(sq, solved.keys[j], n, SCORE_GRID, variant)
-            N = jnp.zeros_like(S)
-            spacing.append(jnp.zeros((), S.dtype))
         pts.append(S)
-        nrm.append(N)
-    return _Samples(jnp.stack(pts), jnp.stack(nrm), jnp.stack(spacing))
+    if config.select == "points":
+        return _Samples(jnp.stack(pts), jnp.stack(nrm), jnp.stack(spacing))
+    return _Samples(jnp.stack(pts), None, None)
 
 
 def _score(points: jax.Array, mask: jax.Array, inl: jax.Array, samples: _Samples,
@@ -664,7 +664,9 @@ def _score(points: jax.Array, mask: jax.Array, inl: jax.Array, samples: _Samples
     on the inliers: ``(4,)`` each. One sub-fit after the other (an ``(N, N)`` distance matrix
     each; batched, such tensors are several times slower on CPU)."""
     mask = mask.astype(points.dtype)
-    out = [_scores(points, mask, inl, samples.points[j], config.select, samples.normals[j], samples.spacing[j])
+    points_select = config.select == "points"
+    out = [_scores(points, mask, inl, samples.points[j], config.select,
+                   samples.normals[j] if points_select else None, samples.spacing[j] if points_select else None)
            for j in range(samples.points.shape[0])]
     return jnp.stack([o[0] for o in out]), jnp.stack([o[1] for o in out])
 
@@ -757,12 +759,10 @@ def _workers() -> int:
 BLOCK_SIZES = (4, 16)
 
 
-def _block_plan(n_clouds: int, workers: int) -> tuple[int, ...]:
-    """The blocks (sizes of :data:`BLOCK_SIZES`) that fit ``n_clouds`` on ``workers`` cores: the
-    largest size that still gives every core a block, the last block padded."""
+def _block_size(n_clouds: int, workers: int) -> int:
+    """Clouds per compiled call for a batch of ``n_clouds`` on ``workers`` cores (:data:`BLOCK_SIZES`)."""
     per_worker = -(-n_clouds // workers)
-    size = max([b for b in BLOCK_SIZES if b <= per_worker] or [BLOCK_SIZES[0]])
-    return (size,) * -(-n_clouds // size)
+    return max([b for b in BLOCK_SIZES if b <= per_worker] or [BLOCK_SIZES[0]])
 
 
 def fit_superquadrics(
@@ -778,7 +778,7 @@ def fit_superquadrics(
 
     Clouds are validated, downsampled to ``config.n_points`` (random subset), padded
     with a mask and fitted in blocks by one jit-compiled computation per block size
-    (:data:`BLOCK_SIZES`, :func:`_block_plan`; the last block is padded), ``workers`` blocks at a time on
+    (:data:`BLOCK_SIZES`; the last block is padded), ``workers`` blocks at a time on
     separate cores (default: all). Cloud ``i`` gets the key ``fold_in(key, i)``, so
     results do not depend on the batch layout or the number of cores, up to rounding
     (a vmapped block orders the solver's float32 arithmetic differently: ~0.1% of the
@@ -806,22 +806,22 @@ def fit_superquadrics(
     P = np.concatenate([p for p, _ in PM])
     M = np.concatenate([m for _, m in PM])
     workers = workers or _workers()
-    plan = _block_plan(B, workers)
-    starts = np.cumsum((0,) + plan)
-    pad = int(starts[-1]) - B
+    block = _block_size(B, workers)
+    n_blocks = -(-B // block)
+    pad = n_blocks * block - B
     P = np.concatenate([P, np.repeat(P[:1], pad, 0)])
     M = np.concatenate([M, np.repeat(M[:1], pad, 0)])
     ckeys = jnp.concatenate([ckeys, jnp.repeat(ckeys[:1], pad, 0)])
     dt = jnp.dtype(config.dtype)
 
     def run(i):
-        sl = slice(int(starts[i]), int(starts[i + 1]))
+        sl = slice(i * block, (i + 1) * block)
         return jax.block_until_ready(_fit_batch(jnp.asarray(P[sl], dt), jnp.asarray(M[sl], dt), ckeys[sl], config=config))
 
     outs = []
     with ThreadPoolExecutor(workers) as ex:
-        bar = progress_bar(ex.map(run, range(len(plan))), total=B, enabled=progress, desc="fitting", unit="cloud",
-                           step=plan)
+        bar = progress_bar(ex.map(run, range(n_blocks)), total=B, enabled=progress, desc="fitting", unit="cloud",
+                           step=block)
         outs = list(bar)
     res = jax.tree.map(lambda *v: jnp.concatenate(v)[:B], *outs)
     return jax.tree.map(lambda v: v.astype(jnp.float64) if jnp.issubdtype(v.dtype, jnp.floating) else v, res)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import sys
-from typing import Iterable, Iterator, Sequence, TypeVar
+from typing import Iterable, Iterator, TypeVar
 
 __all__ = ["progress_bar"]
 
@@ -11,18 +11,15 @@ T = TypeVar("T")
 
 
 def progress_bar(
-    it: Iterable[T], *, total: int | None = None, enabled: bool = True, desc: str = "", unit: str = "it",
-    step: int | Sequence[int] = 1
+    it: Iterable[T], *, total: int | None = None, enabled: bool = True, desc: str = "", unit: str = "it", step: int = 1
 ) -> Iterator[T]:
-    """Yield from ``it``; when ``enabled``, show a tqdm bar advancing ``step`` units per item
-    (or ``step[i]`` for item ``i``)."""
+    """Yield from ``it``; when ``enabled``, show a tqdm bar advancing ``step`` units per item."""
     if not enabled:
         yield from it
         return
     from tqdm.auto import tqdm
 
     with tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, dynamic_ncols=True) as bar:
-        for i, x in enumerate(it):
+        for x in it:
             yield x
-            n = step if isinstance(step, int) else step[i]
-            bar.update(min(n, bar.total - bar.n) if bar.total else n)
+            bar.update(min(step, bar.total - bar.n) if bar.total else step)

@@ -127,15 +127,16 @@ def test_results_do_not_depend_on_the_number_of_workers():
 
 
 @pytest.mark.parametrize("workers", [1, 2, 3])
-def test_block_plan_covers_the_batch_with_one_block_size(workers):
+def test_block_size_covers_the_batch_and_gives_every_core_a_block(workers):
     small, large = F.BLOCK_SIZES
     for n in range(1, 230):
-        plan = F._block_plan(n, workers)
-        assert len(set(plan)) == 1 and plan[0] in F.BLOCK_SIZES
-        assert 0 <= sum(plan) - n < plan[0]  # padding only in the last block
+        size = F._block_size(n, workers)
+        plan = (size,) * -(-n // size)
+        assert size in F.BLOCK_SIZES
+        assert 0 <= sum(plan) - n < size  # padding only in the last block
         # every core gets a block where the batch allows one
         assert len(plan) >= min(workers, -(-n // small))
-    assert F._block_plan(200, 2) == (large,) * 13 and F._block_plan(3, 2) == (small,)
+    assert F._block_size(200, 2) == large and F._block_size(3, 2) == small
 
 
 def test_a_cloud_in_a_vmapped_block_is_fitted_independently_of_its_companions():
