@@ -195,6 +195,10 @@ def _residual_functions(variant: str, cost: str):
 #: within ``RIM_FLOOR`` (normalised units: the cloud's half-size is 1), set its rim.
 RIM_SPREADS = 3.0
 RIM_FLOOR = 0.02
+#: The rim is set this many robust spreads below the highest such point: with noise, the
+#: highest near-surface point lies above the true rim by about the noise's reach (1.35
+#: spreads for uniform noise), and the rim invariance then grows the whole bowl.
+RIM_NOISE = 1.5
 
 
 def _truncate_rim(x: jax.Array, R0: jax.Array, qT: jax.Array, w: jax.Array) -> jax.Array:
@@ -204,14 +208,16 @@ def _truncate_rim(x: jax.Array, R0: jax.Array, qT: jax.Array, w: jax.Array) -> j
     ``(x/a1)^(2/e1) = z/a3`` is invariant under ``a3 -> s a3, a1,a2 -> s^(e1/2) a1,a2``.
     Only points near the surface (by their Sampson distance) count: an outlier above
     the bowl that survived the sparse-point filter used to lift the rim to itself and
-    add surface where there is no data.
+    add surface where there is no data. The rim goes :data:`RIM_NOISE` robust spreads
+    below the highest of them (noisy clouds overshoot; nothing changes on clean ones).
     """
     a, e, _, _ = _unpack(x)
     p = local_points(x, R0, qT)
     z = p[2]
     r = jnp.abs(paraboloid_local(p, x, rim=False))
-    near = (w > 0) & (r <= jnp.maximum(RIM_SPREADS * 1.4826 * weighted_median(r, w), RIM_FLOOR))
-    zmax = jnp.max(jnp.where(near, z, -jnp.inf))
+    spread = 1.4826 * weighted_median(r, w)
+    near = (w > 0) & (r <= jnp.maximum(RIM_SPREADS * spread, RIM_FLOOR))
+    zmax = jnp.max(jnp.where(near, z, -jnp.inf)) - RIM_NOISE * spread
     s = jnp.clip(zmax / a[2], 0.1, 10.0)
     la = x[_LOGA] + jnp.log(s) * jnp.array([e[0] / 2, e[0] / 2, 1.0])
     return x.at[_LOGA].set(la)

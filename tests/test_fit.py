@@ -278,3 +278,19 @@ def test_paraboloid_rim_is_set_by_points_on_its_surface_only():
     assert np.exp(la[2]) == pytest.approx(bowl[:, 2].max(), rel=1e-6)  # the rim: the bowl's top, not the clump
     # the surface is unchanged: a1 = 0.5 a3^(e1/2) with e1 = 1
     np.testing.assert_allclose(np.exp(la[:2]), 0.5 * np.exp(la[2]) ** 0.5, rtol=1e-6)
+
+
+def test_paraboloid_rim_of_a_noisy_bowl_is_not_raised_by_the_noise():
+    """With uniform noise of +-d per coordinate the highest point on the surface lies about d
+    above the true rim; the rim is set RIM_NOISE robust spreads below it, so it lands within
+    a third of d of the truth (and exactly at the top on a clean bowl, the test above)."""
+    from ptool_jax._fit import _truncate_rim
+
+    rng = np.random.default_rng(1)
+    r, t = np.sqrt(rng.uniform(0, 0.2, 2000)), rng.uniform(0, 2 * np.pi, 2000)
+    d = 0.03
+    bowl = np.c_[r * np.cos(t), r * np.sin(t), 4 * r * r] + rng.uniform(-d, d, (2000, 3))  # true rim at z 0.8
+    x = jnp.zeros(14).at[0:3].set(jnp.log(jnp.asarray([0.5, 0.5, 1.0]))).at[3:5].set(1.0)
+    rim = float(np.exp(_truncate_rim(x, jnp.eye(3), jnp.asarray(bowl.T), jnp.ones(len(bowl)))[2]))
+    assert bowl[:, 2].max() > 0.8 + 0.6 * d  # the noise does overshoot
+    assert abs(rim - 0.8) < d / 3, rim
