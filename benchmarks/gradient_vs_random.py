@@ -34,9 +34,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _baseline import emit, log  # noqa: E402
-from projection_calibration import toolweb_meshes  # noqa: E402
-from sims_calibration import reference, targets  # noqa: E402
-from vote_weights import paired_bootstrap  # noqa: E402
+from sims_calibration import targets  # noqa: E402
+from vote_weights import paired_bootstrap, toolweb_tools  # noqa: E402
 
 import ptool_jax as pt  # noqa: E402
 from project import TASK_NAMES, project_tasks  # noqa: E402
@@ -79,8 +78,6 @@ def assess(path: Path, mass: float, config: str, cache: Path) -> dict:
 
 
 def main() -> None:
-    import scipy.io
-
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--configs", default="random_20,gradient_5,gradient_5_10",
                     help="comma-separated <mode>_<seeds>[_<steps>]; the first is the reference")
@@ -93,11 +90,7 @@ def main() -> None:
     for c in configs:
         parse_config(c)
     t_start = time.perf_counter()
-    _, names, tool_ref, data = reference()
-    masses = np.ravel(scipy.io.loadmat(str(data / "toolweb/reference/extracted_ptools_22-Nov-2017.mat"))
-                      ["tool_masses"]).astype(float)
-    meshes = toolweb_meshes(names, data)
-    use = [i for i, p in enumerate(meshes) if p is not None][:args.limit]
+    names, tool_ref, data, meshes, masses, use = toolweb_tools(args.limit)
     runs: dict[str, dict[int, dict]] = {c: {} for c in configs}
     # meshes outer, configurations inner: an interrupted run has every configuration on the same tools
     for n, i in enumerate(use):

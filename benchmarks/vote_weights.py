@@ -64,20 +64,26 @@ def candidates(path: Path, mass: float, cache: Path, n_seeds: int,
     return {"fit": s.fit, "features": s.features}
 
 
-def toolweb_candidates(cache: Path, n_seeds: int, fit_config: pt.FitConfig = pt.FitConfig(),
-                       limit: int | None = None) -> tuple[list[str], np.ndarray, Path, list[int], dict]:
-    """``(names, tool_ref, data, use, cands)``: the reference tool names and p-tool -> tool
-    index (:func:`sims_calibration.reference`), the data folder, the indices of the tools with
-    a mesh (the first ``limit``), and :func:`candidates` of each of them (the authors' masses),
-    projected once and cached under ``cache``."""
+def toolweb_tools(limit: int | None = None) -> tuple[list[str], np.ndarray, Path, list, np.ndarray, list[int]]:
+    """``(names, tool_ref, data, meshes, masses, use)``: the reference tool names and p-tool ->
+    tool index (:func:`sims_calibration.reference`), the data folder, each tool's mesh path (or
+    None), the authors' masses (kg) and the indices of the tools with a mesh (the first ``limit``)."""
     import scipy.io
 
-    cache.mkdir(parents=True, exist_ok=True)
     _, names, tool_ref, data = reference()
     masses = np.ravel(scipy.io.loadmat(str(data / "toolweb/reference/extracted_ptools_22-Nov-2017.mat"))
                       ["tool_masses"]).astype(float)
     meshes = toolweb_meshes(names, data)
     use = [i for i, p in enumerate(meshes) if p is not None][:limit]
+    return names, tool_ref, data, meshes, masses, use
+
+
+def toolweb_candidates(cache: Path, n_seeds: int, fit_config: pt.FitConfig = pt.FitConfig(),
+                       limit: int | None = None) -> tuple[list[str], np.ndarray, Path, list[int], dict]:
+    """``(names, tool_ref, data, use, cands)``: :func:`toolweb_tools` and :func:`candidates` of
+    each tool with a mesh (the authors' masses), projected once and cached under ``cache``."""
+    cache.mkdir(parents=True, exist_ok=True)
+    names, tool_ref, data, meshes, masses, use = toolweb_tools(limit)
     log(f"candidates of {len(use)} ToolWeb meshes, {n_seeds} seeds")
     cands = {}
     for n, i in enumerate(use):
