@@ -5,11 +5,12 @@ seeding at equal wall time. On the 10 dev scans one tool changing category moves
 0.02-0.03, so the dev-scan ablation (``evaluation_ablations.py``) cannot tell. This benchmark
 projects each of the 113 ToolWeb meshes with a mass (its vertices as an unsegmented cloud, the
 authors' masses, all five tasks in one :func:`project.project_tasks` call, seed 0) under each
-configuration of ``--configs`` (``<mode>_<seeds>[_<steps>]``, e.g. ``random_20``,
-``gradient_5``, ``gradient_5_10``: 5 seeds, 10 Adam steps; defaults otherwise) and reports
-per configuration and task the accuracy, balanced accuracy and Spearman correlation of the
-winner's raw output against the ToolWeb targets (as ``vote_weights.py``), the seconds per
-tool (all five tasks, the first mesh's compilations left out), and against the first
+configuration of ``--configs`` (``<mode>_<seeds>[_<steps>[_h<headroom>]]``, e.g. ``random_20``,
+``gradient_5``, ``gradient_5_10``: 5 seeds, 10 Adam steps, ``gradient_5_10_hinf``: the task term
+uncapped; defaults otherwise) and reports per configuration and task the accuracy and
+balanced accuracy of the winner's category (with the shipped thresholds, and with thresholds
+cross-validated over the tools, :func:`cv_categories`), the Spearman correlation of its raw
+output against the ToolWeb targets (as ``vote_weights.py``), the seconds per tool (all five tasks, the first mesh's compilations left out), and against the first
 configuration the mean-over-tasks differences with 95% intervals from a paired bootstrap over
 the tools.
 
@@ -42,22 +43,56 @@ from project import TASK_NAMES, project_tasks  # noqa: E402
 from project import _metrics as metrics  # noqa: E402
 from project._gradient import GradientConfig  # noqa: E402
 from project._project import task_seconds  # noqa: E402
+from sims_mjx._calibration import fit_thresholds  # noqa: E402
+from sims_mjx._simulate import categorize  # noqa: E402
+
+
+# accuracy and balanced accuracy with the shipped thresholds, the threshold-free Spearman
+# correlation, and both accuracies under cross-validated thresholds (cv_categories)
+METRICS = ("accuracy", "balanced_accuracy", "spearman", "cv_accuracy", "cv_balanced_accuracy")
 
 
 def parse_config(name: str) -> dict:
-    """``"gradient_5_10"`` -> ``{"mode": "gradient", "n_seeds": 5, "steps": 10}`` (steps None: the default)."""
+    """``"gradient_5_10_h0.5"`` -> ``{"mode": "gradient", "n_seeds": 5, "steps": 10, "headroom": 0.5}``
+    (steps or headroom None: the default; ``hinf``: no cap on the task term)."""
     parts = name.split("_")
-    if parts[0] not in ("random", "gradient") or len(parts) not in (2, 3):
-        raise SystemExit(f"bad configuration {name!r}: want <random|gradient>_<seeds>[_<steps>]")
-    return {"mode": parts[0], "n_seeds": int(parts[1]), "steps": int(parts[2]) if len(parts) == 3 else None}
+    bad = SystemExit(f"bad configuration {name!r}: want <random|gradient>_<seeds>[_<steps>[_h<headroom>]]")
+    if parts[0] not in ("random", "gradient") or len(parts) not in (2, 3, 4):
+        raise bad
+    if len(parts) == 4 and not parts[3].startswith("h"):
+        raise bad
+    return {"mode": parts[0], "n_seeds": int(parts[1]), "steps": int(parts[2]) if len(parts) >= 3 else None,
+            "headroom": float(parts[3][1:]) if len(parts) == 4 else None}
+
+
+def gradient_config(c: dict) -> GradientConfig:
+    """The :class:`GradientConfig` of a parsed configuration (defaults where it says None)."""
+    over = {k: c[k] for k in ("steps", "headroom") if c.get(k) is not None}
+    return GradientConfig()._replace(**over)
+
+
+def cv_categories(score: np.ndarray, target: np.ndarray, folds: int = 5, seed: int = 0) -> np.ndarray:
+    """``(n,)`` categories of ``score`` under thresholds fitted (``fit_thresholds``, accuracy) on
+    the other folds' tools, the same for every configuration. The shipped thresholds were
+    fitted to another statistic (``task_function_calibration.py``: the best predicted output
+    of each tool's extracted p-tools); a configuration whose winners score higher or lower
+    than that statistic is miscategorised by them even where it ranks the tools well."""
+    fold = np.random.default_rng(seed).permutation(len(score)) % folds
+    out = np.zeros(len(score), int)
+    for f in range(folds):
+        thr, _ = fit_thresholds(score[fold != f], target[fold != f])
+        out[fold == f] = categorize(score[fold == f], thr)
+    return out
 
 
 def assess(path: Path, mass: float, config: str, cache: Path) -> dict:
     """One mesh under one configuration: per task category and raw output, and seconds
     (the shared seeding, fitting and candidates plus every task's own stages); cached."""
     c = parse_config(config)
-    grad = GradientConfig() if c["steps"] is None else GradientConfig(steps=c["steps"])
-    settings = {"file": path.name, "mass": mass, "config": config, "gradient": list(grad), "ptool": pt.__version__}
+    grad = gradient_config(c)
+    settings = {"file": path.name, "mass": mass, "config": config, "ptool": pt.__version__}
+    if c["mode"] == "gradient":  # random seeding never reads the gradient settings
+        settings["gradient"] = list(grad)
     key = hashlib.sha256(json.dumps(settings).encode()).hexdigest()[:16]
     f = cache / config / f"{path.stem}.json"
     if f.is_file():
@@ -80,7 +115,7 @@ def assess(path: Path, mass: float, config: str, cache: Path) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--configs", default="random_20,gradient_5,gradient_5_10",
-                    help="comma-separated <mode>_<seeds>[_<steps>]; the first is the reference")
+                    help="comma-separated <mode>_<seeds>[_<steps>[_h<headroom>]]; the first is the reference")
     ap.add_argument("--cache", default="/tmp/ptool_gradient_vs_random")
     ap.add_argument("--draws", type=int, default=2000, help="bootstrap draws")
     ap.add_argument("--limit", type=int, default=None, help="only the first N meshes (smoke test)")
@@ -106,7 +141,7 @@ def main() -> None:
     for c in configs:
         s = np.array([runs[c][i]["seconds"] for i in timed])
         out["seconds_per_tool"][c] = {"mean": float(s.mean()), "median": float(np.median(s)), "n": len(s)}
-    raw, cat, truth = {c: {} for c in configs}, {c: {} for c in configs}, {}
+    raw, cat, cv, truth = {c: {} for c in configs}, {c: {} for c in configs}, {c: {} for c in configs}, {}
     for task in TASK_NAMES:
         target, source = targets(task, names, tool_ref, data)
         ok = [i for i in use if target[i] > 0]
@@ -115,20 +150,25 @@ def main() -> None:
         for c in configs:
             raw[c][task] = np.array([runs[c][i]["tasks"][task]["score"] for i in ok])
             cat[c][task] = np.array([runs[c][i]["tasks"][task]["category"] for i in ok])
+            cv[c][task] = cv_categories(raw[c][task], truth[task])
             rows[c] = {"accuracy": metrics.accuracy(cat[c][task], truth[task]),
                        "balanced_accuracy": metrics.balanced_accuracy(cat[c][task], truth[task]),
-                       "spearman": metrics.spearman(raw[c][task], truth[task])}
+                       "spearman": metrics.spearman(raw[c][task], truth[task]),
+                       "cv_accuracy": metrics.accuracy(cv[c][task], truth[task]),
+                       "cv_balanced_accuracy": metrics.balanced_accuracy(cv[c][task], truth[task])}
         out["tasks"][task] = {"target": source, "n_tools": len(ok), "by_config": rows}
     for c in configs:
         out["mean_over_tasks"][c] = {m: float(np.mean([out["tasks"][k]["by_config"][c][m] or 0.0 for k in TASK_NAMES]))
-                                     for m in ("accuracy", "balanced_accuracy", "spearman")}
+                                     for m in METRICS}
         log(f"{c}: " + ", ".join(f"{m} {v:.3f}" for m, v in out["mean_over_tasks"][c].items()) +
             f", {out['seconds_per_tool'][c]['mean']:.2f} s per tool")
     for c in configs[1:]:
+        values = {"accuracy": cat, "balanced_accuracy": cat, "spearman": raw, "cv_accuracy": cv,
+                  "cv_balanced_accuracy": cv}
         out["vs_reference"][c] = {
-            m: paired_bootstrap(getattr(metrics, m), (raw if m == "spearman" else cat)[configs[0]],
-                                (raw if m == "spearman" else cat)[c], truth, args.draws)
-            for m in ("accuracy", "balanced_accuracy", "spearman")}
+            m: paired_bootstrap(getattr(metrics, m.removeprefix("cv_")), values[m][configs[0]], values[m][c], truth,
+                                args.draws)
+            for m in METRICS}
         log(f"{c} - {configs[0]}: " + ", ".join(f"{m} {d['difference']:+.3f} {np.round(d['ci95'], 3)}"
                                                 for m, d in out["vs_reference"][c].items()))
     out["seconds"] = time.perf_counter() - t_start

@@ -1,6 +1,6 @@
 """Defaults shared by the API and the CLI (no heavy imports, so ``ptool --help`` stays fast)."""
 
-__all__ = ["DEFAULT_WEIGHTS"]
+__all__ = ["DEFAULT_WEIGHTS", "GRADIENT_STEPS"]
 
 #: ``(w_fit, w_task)`` of the vote. The paper used (1, 1). Chosen on ToolWeb only
 #: (``benchmarks/vote_weights.py``: the 113 ToolWeb meshes projected, every candidate
@@ -14,3 +14,6 @@ __all__ = ["DEFAULT_WEIGHTS"]
 #: Weight 0.1 scored a little higher still on accuracy but lowered the rolling and
 #: cutting Spearman correlations by 0.08 and 0.06; weight 0 (fit only) ranks worse.
 DEFAULT_WEIGHTS = (1.0, 0.25)
+
+#: Adam steps of the gradient-guided refinement (``GradientConfig.steps``).
+GRADIENT_STEPS = 40

@@ -4,7 +4,12 @@ From the best random candidates, take optax Adam steps on
 ``w_task * task_n(p) - w_fit * fit_n(S_g, S_a; cloud)`` with respect to both SQs'
 continuous parameters (scale, shape exponents, ZYZ angles, centre, tapering), where
 ``task_n`` and ``fit_n`` are the task output and the union fit score normalised by the
-random candidates' ranges (the same normalisation as the vote). Everything on the path
+random candidates' ranges (the same normalisation as the vote), ``task_n`` capped at
+``1 + headroom``. The cap (default: at the best random candidate's output) is there because
+the task range of a poor tool's candidates is narrow: uncapped, a small rise in the GP mean
+outweighs a large loss of fit, and on ToolWeb the refinement then inflated the winners'
+categories (lifting accuracy 0.61 -> 0.26 against random seeding; capped, 0.33: the rest is
+the shipped thresholds, fitted to another statistic, docs/RESULTS.md). Everything on the path
 (SQ sampling, p-tool frame, mass properties, the GP mean) is JAX, so ``jax.grad`` runs
 end to end. The kind (ellipsoid / paraboloid) and the bending radius stay fixed: a
 radius of 0 means "not bent", a discrete choice gradients cannot make.
@@ -26,6 +31,7 @@ from ptool_jax._nearest import pairwise_sq as _pairwise_sq
 from ptool_jax._sampling import _sample_points
 
 from ._candidates import SCORE_GRID
+from ._defaults import GRADIENT_STEPS
 
 __all__ = ["GradientConfig", "RefinedCandidates", "union_fit", "refine"]
 
@@ -34,9 +40,11 @@ class GradientConfig(NamedTuple):
     """Settings of the gradient-guided refinement."""
 
     top_k: int = 8  # random candidates refined
-    steps: int = 40  # Adam steps
+    steps: int = GRADIENT_STEPS  # Adam steps
     learning_rate: float = 0.02  # in the normalised parameter units below
     n_samples: int = 256  # surface samples per SQ for the fit term
+    # the normalised task term is capped at 1 + headroom (1 = the best random candidate's output)
+    headroom: float = 0.0
 
 
 class RefinedCandidates(NamedTuple):
@@ -46,7 +54,7 @@ class RefinedCandidates(NamedTuple):
     action: pt.Superquadric  # (k,)
     raw: np.ndarray  # (k,) task output
     fit: np.ndarray  # (k,) m, union fit score
-    vote: np.ndarray  # (k,) normalised weighted vote (same scale as the random candidates')
+    vote: np.ndarray  # (k,) normalised weighted vote, task term capped (same scale as the random candidates')
 
 
 _SCALE_MIN, _SCALE_MAX = 1e-3, 1.0  # m
@@ -129,7 +137,8 @@ def _path(g0, a0, key, P, Msk, length, mass, norm, predict, w_fit, w_task, confi
         feat = pt.PTool.from_superquadrics(g, a, mass).features()
         raw = jnp.clip(predict(feat[None])[0], norm[4], norm[5])  # within the task function's evidence
         fit = union_fit(g, a, P, Msk, key, config.n_samples)
-        vote = w_fit * (1.0 - (fit - f_lo) / f_span) + w_task * (raw - t_lo) / t_span
+        task_n = jnp.minimum((raw - t_lo) / t_span, 1.0 + config.headroom)
+        vote = w_fit * (1.0 - (fit - f_lo) / f_span) + w_task * task_n
         return vote, (raw, fit)
 
     opt = optax.adam(config.learning_rate)

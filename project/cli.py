@@ -13,7 +13,7 @@ import numpy as np
 
 from ptool_jax.cli import _fit_config, _positive_float
 
-from ._defaults import DEFAULT_WEIGHTS
+from ._defaults import DEFAULT_WEIGHTS, GRADIENT_STEPS
 
 __all__ = ["add_project_parsers", "demo_cloud", "DEMO_TOOL"]
 
@@ -102,7 +102,8 @@ def _run_tasks(points, tasks, mass, args, label: str):
 
     t0 = time.perf_counter()
     res = project_tasks(points, tasks, mass, n_seeds=args.seeds, mode=args.mode, seed=args.seed,
-                        weights=args.weights, fit_config=_fit_config(args), progress=sys.stderr.isatty())
+                        weights=args.weights, fit_config=_fit_config(args), progress=sys.stderr.isatty(),
+                        **_gradient_kw(args))
     for r in res:
         _print_result(r, len(points))
     print(f"{label}: {len(tasks)} task(s) in {time.perf_counter() - t0:.1f} s "
@@ -146,11 +147,36 @@ def _cmd_evaluate(args) -> int:
     from . import evaluate
 
     kw = {"fit_config": _fit_config(args)} if args.partial_view else {}  # the default keeps old caches valid
+    kw.update(_gradient_kw(args))
     s = evaluate(args.dataset, args.labels, args.tasks, args.out, n_seeds=args.seeds, mode=args.mode,
                  weights=args.weights, seed=args.seed, progress=sys.stderr.isatty(), **kw)
     print((Path(args.out) / "report.md").read_text())
     print(f"wrote {args.out}/summary.json, report.md, confusion.png, results/")
     return 0
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {text!r}")
+    return v
+
+
+def _steps(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--steps", type=_positive_int, default=GRADIENT_STEPS, metavar="N",
+                   help=f"Adam steps of --mode gradient (default {GRADIENT_STEPS}; 5 steps at --seeds 10 took "
+                        "random seeding's time at 20 seeds on ToolWeb)")
+
+
+def _gradient_kw(args) -> dict:
+    """``{"gradient": GradientConfig(steps=...)}`` in gradient mode, else nothing (so random
+    mode's cached evaluation results stay valid)."""
+    from ._gradient import GradientConfig
+
+    return {"gradient": GradientConfig(steps=args.steps)} if args.mode == "gradient" else {}
 
 
 def _common(p: argparse.ArgumentParser, default_task: str | None) -> None:
@@ -163,6 +189,7 @@ def _common(p: argparse.ArgumentParser, default_task: str | None) -> None:
     p.add_argument("--seeds", type=int, default=20, help="seeds planted on the cloud (default 20; x 10 radii)")
     p.add_argument("--mode", choices=("random", "gradient"), default="random",
                    help="random seeding (the paper; default) or gradient-guided refinement of the best candidates")
+    _steps(p)
     p.add_argument("--weights", type=_weights, default=DEFAULT_WEIGHTS, metavar="FIT,TASK",
                    help="vote weights of fit and task scores (default 1,0.25, chosen on ToolWeb; the paper's 1,1; "
                         "1,0 = only fitting)")
@@ -204,6 +231,7 @@ def add_project_parsers(sub, fmt) -> None:
     e.add_argument("--tasks", type=_tasks, default=None, metavar="T", help="tasks (default all with labels)")
     e.add_argument("--seeds", type=int, default=20, help="seeds per tool (default 20)")
     e.add_argument("--mode", choices=("random", "gradient"), default="random")
+    _steps(e)
     e.add_argument("--weights", type=_weights, default=DEFAULT_WEIGHTS, metavar="FIT,TASK",
                    help="vote weights (default 1,0.25)")
     e.add_argument("--seed", type=int, default=0)

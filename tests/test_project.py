@@ -216,6 +216,25 @@ def test_gradient_mode_never_lowers_the_vote(hammer, result):
     assert g.mode == "gradient" and np.isfinite(g.score)
 
 
+def test_capped_task_term_gives_no_reason_to_pass_the_best_random_output():
+    """With the fit weight 0 and the start already at the top of the random candidates' task
+    range, the capped objective (headroom 0) cannot rise: the start is returned unchanged. With
+    the cap lifted (headroom inf), the same refinement climbs the task output past that range."""
+    from ptool_jax._superquadric import stack
+
+    pts, _ = _cloud(n=300)
+    task = ReachTask()
+    raw0 = float(task.predict(pt.PTool.from_superquadrics(HANDLE, HEAD, 0.5).features()[None])[0])
+    common = dict(weights=(0.0, 1.0), task_range=(raw0 - 1.0, raw0), fit_range=(0.0, 0.01))
+    runs = {h: project.refine(stack([HANDLE]), stack([HEAD]), 0.5, task.predict, pts, np.ones(len(pts)),
+                              jax.random.key(0), config=project.GradientConfig(steps=10, headroom=h), **common)
+            for h in (0.0, float("inf"))}
+    capped, free = runs[0.0], runs[float("inf")]
+    assert capped.raw[0] == pytest.approx(raw0, abs=1e-9) and capped.vote[0] == pytest.approx(1.0)
+    np.testing.assert_allclose(np.asarray(capped.action.centre[0]), np.asarray(HEAD.centre), atol=1e-12)
+    assert free.raw[0] > raw0 + 0.01 and free.vote[0] > 1.0
+
+
 def test_objective_gradient_matches_finite_differences():
     pts, _ = _cloud(n=300)
     task = ReachTask()

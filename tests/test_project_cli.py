@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from conftest import run_cli as _run
 
@@ -27,11 +28,11 @@ def test_demo_assesses_the_built_in_hammer(tmp_path):
     assert png.read_bytes()[:8] == PNG_MAGIC
 
 
-def test_evaluate_passes_the_partial_view_preset(tmp_path, monkeypatch):
-    """``--partial-view`` reaches projection as ``fit_config=PARTIAL_VIEW``; without it the
-    default settings (and so the cached results' keys) are unchanged."""
+@pytest.fixture
+def evaluate_calls(tmp_path, monkeypatch):
+    """The keyword arguments of each ``project.evaluate`` call ``ptool evaluate`` makes (a spy
+    that writes the report the command prints)."""
     import project
-    import ptool_jax as pt
 
     seen = []
 
@@ -41,7 +42,30 @@ def test_evaluate_passes_the_partial_view_preset(tmp_path, monkeypatch):
         return {}
 
     monkeypatch.setattr(project, "evaluate", spy)
+    return seen
+
+
+def test_evaluate_passes_the_partial_view_preset(tmp_path, evaluate_calls):
+    """``--partial-view`` reaches projection as ``fit_config=PARTIAL_VIEW``; without it the
+    default settings (and so the cached results' keys) are unchanged."""
+    import ptool_jax as pt
+
     for flag in ([], ["--partial-view"]):
         rc, _, err = _run(["evaluate", tmp_path, "--out", tmp_path, *flag])
         assert rc == 0, err
-    assert "fit_config" not in seen[0] and seen[1]["fit_config"] == pt.PARTIAL_VIEW
+    assert "fit_config" not in evaluate_calls[0] and evaluate_calls[1]["fit_config"] == pt.PARTIAL_VIEW
+
+
+def test_steps_reach_the_gradient_refinement_only_in_gradient_mode(tmp_path, evaluate_calls):
+    """``--steps N`` reaches projection as ``gradient=GradientConfig(steps=N)`` with ``--mode
+    gradient``; in random mode nothing is passed (cached results' keys unchanged); 0 is refused."""
+    import project
+
+    for flags in (["--steps", "5"], ["--mode", "gradient", "--steps", "5"], ["--mode", "gradient"]):
+        rc, _, err = _run(["evaluate", tmp_path, "--out", tmp_path, *flags])
+        assert rc == 0, err
+    default, five, gradient = evaluate_calls
+    assert "gradient" not in default
+    assert five["gradient"] == project.GradientConfig(steps=5) and gradient["gradient"] == project.GradientConfig()
+    rc, _, err = _run(["evaluate", tmp_path, "--mode", "gradient", "--steps", "0"])
+    assert rc != 0 and "--steps" in err and "at least 1" in err
