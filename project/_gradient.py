@@ -26,6 +26,7 @@ import numpy as np
 import optax
 
 import ptool_jax as pt
+from ptool_jax._aot import exported
 from ptool_jax._carry import tie
 from ptool_jax._nearest import pairwise_sq as _pairwise_sq
 from ptool_jax._sampling import _sample_points
@@ -166,10 +167,42 @@ def _path(g0, a0, key, P, Msk, length, mass, norm, predict, w_fit, w_task, confi
     return _from_params(bp[0], g0, length), _from_params(bp[1], a0, length), raw, fit, vote
 
 
-@partial(jax.jit, static_argnames=("predict", "w_fit", "w_task", "config"))
-def _refine_batch(grasp, action, keys, P, Msk, length, mass, norm, predict, w_fit, w_task, config):
+def _refine_vmapped(grasp, action, keys, P, Msk, length, mass, norm, predict, w_fit, w_task, config):
     one = lambda g, a, k: _path(g, a, k, P, Msk, length, mass, norm, predict, w_fit, w_task, config)  # noqa: E731
     return jax.vmap(one)(grasp, action, keys)
+
+
+_refine_batch = jax.jit(_refine_vmapped, static_argnames=("predict", "w_fit", "w_task", "config"))
+
+
+@partial(jax.jit, static_argnames=("chunk", "w_fit", "w_task", "config"))
+def _refine_model_program(grasp, action, keys, P, Msk, length, mass, norm, model, chunk, w_fit, w_task, config):
+    """:func:`_refine_batch` for a ``train.TaskFunction``, its GP an argument (``model``: the
+    :class:`train.TaskFunctionArrays` as a plain tuple) instead of a static function, so the
+    program's key is stable across processes and it can be stored (``ptool_jax._aot``)."""
+    from train._task_function import TaskFunctionArrays, predict_features
+
+    arr = TaskFunctionArrays(*model)
+    return _refine_vmapped(grasp, action, keys, P, Msk, length, mass, norm,
+                           lambda F: predict_features(arr, F, chunk=chunk), w_fit, w_task, config)
+
+
+#: loaded from disk in a fresh process while the compile cache is on (tracing the
+#: refinement took about 7 s per task in every process: ``ptool demo --mode gradient
+#: --steps 5`` 51 s warm against 14 s in random mode, measured 2026-12-22)
+_refine_model = exported(_refine_model_program, static_argnames=("chunk", "w_fit", "w_task", "config"))
+
+
+def _shipped_model(predict: Callable):
+    """``(arrays, chunk)`` when ``predict`` is a ``train.TaskFunction``'s own ``predict``
+    (float64, default chunk), else None (any other differentiable function)."""
+    from train import TaskFunction
+    from train._task_function import auto_chunk
+
+    owner = getattr(predict, "__self__", None)
+    if isinstance(owner, TaskFunction) and getattr(predict, "__func__", None) is TaskFunction.predict:
+        return tuple(owner.arrays(jnp.float64)), auto_chunk(len(owner.x_train))
+    return None
 
 
 def refine(grasp: pt.Superquadric, action: pt.Superquadric, mass: float, predict: Callable[[jax.Array], jax.Array],
@@ -181,7 +214,9 @@ def refine(grasp: pt.Superquadric, action: pt.Superquadric, mass: float, predict
 
     Args:
       predict: the task function's ``features (..., 31) -> raw (...)`` (JAX, differentiable).
-        Pass the same object every call: it is a static argument of one compiled program.
+        A ``train.TaskFunction``'s own ``predict`` runs a program that takes the GP as an
+        argument (stored on disk with the compile cache); any other function is a static
+        argument of one compiled program: pass the same object every call.
       points, mask: ``(n, 3)`` m / ``(n,)`` the cloud used for the fit term.
       weights: ``(w_fit, w_task)``; task_range / fit_range: ``(min, max)`` of the random
         candidates' task outputs / fit scores, the vote's normalisation.
@@ -199,7 +234,12 @@ def refine(grasp: pt.Superquadric, action: pt.Superquadric, mass: float, predict
     o_lo, o_hi = output_bounds if output_bounds is not None else (-np.inf, np.inf)
     norm = jnp.asarray([t_lo, max(t_hi - t_lo, 1e-12), f_lo, max(f_hi - f_lo, 1e-12), o_lo, o_hi])
     keys = jax.random.split(key, grasp.scale.shape[0])
-    g, a, raw, fit, vote = _refine_batch(grasp, action, keys, jnp.asarray(pts), jnp.asarray(msk),
-                                         jnp.asarray(length), jnp.asarray(mass, jnp.float64), norm,
-                                         _static(predict), w_fit, w_task, config)
+    args = (grasp, action, keys, jnp.asarray(pts), jnp.asarray(msk), jnp.asarray(length),
+            jnp.asarray(mass, jnp.float64), norm)
+    model = _shipped_model(predict)
+    if model is not None:
+        g, a, raw, fit, vote = _refine_model(*args, model[0], chunk=model[1], w_fit=w_fit, w_task=w_task,
+                                             config=config)
+    else:
+        g, a, raw, fit, vote = _refine_batch(*args, _static(predict), w_fit, w_task, config)
     return RefinedCandidates(g, a, np.asarray(raw), np.asarray(fit), np.asarray(vote))

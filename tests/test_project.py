@@ -235,6 +235,27 @@ def test_capped_task_term_gives_no_reason_to_pass_the_best_random_output():
     assert free.raw[0] > raw0 + 0.01 and free.vote[0] > 1.0
 
 
+def test_a_shipped_task_function_refines_through_the_storable_program_with_the_same_result():
+    """A ``TaskFunction``'s own ``predict`` takes the program with the GP as an argument (so it
+    can be stored across processes); any other function the static one: same refinement."""
+    from ptool_jax._superquadric import stack
+    from project import _gradient
+    from train import TaskFunction
+
+    tf = TaskFunction.load("hammering_nail")
+    wrapped = lambda F: tf.predict(F)  # noqa: E731
+    assert _gradient._shipped_model(tf.predict) is not None and _gradient._shipped_model(wrapped) is None
+    pts, _ = _cloud(n=300)
+    runs = [project.refine(stack([HANDLE]), stack([HEAD]), 0.5, f, pts, np.ones(len(pts)), jax.random.key(1),
+                           weights=(1.0, 0.25), task_range=(0.0, 0.01), fit_range=(0.0, 0.01),
+                           config=project.GradientConfig(steps=3, n_samples=64))
+            for f in (tf.predict, wrapped)]
+    for field in ("raw", "fit", "vote"):
+        np.testing.assert_allclose(getattr(runs[0], field), getattr(runs[1], field), rtol=1e-9)
+    np.testing.assert_allclose(np.asarray(runs[0].action.centre), np.asarray(runs[1].action.centre), atol=1e-12)
+    assert not np.allclose(np.asarray(runs[0].action.centre), np.asarray(HEAD.centre))  # it did move
+
+
 def test_objective_gradient_matches_finite_differences():
     pts, _ = _cloud(n=300)
     task = ReachTask()
