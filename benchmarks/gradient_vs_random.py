@@ -10,15 +10,15 @@ configuration of ``--configs`` (``<mode>_<seeds>[_<steps>[_h<headroom>]]``, e.g.
 uncapped; defaults otherwise) and reports per configuration and task the accuracy and
 balanced accuracy of the winner's category (with the shipped thresholds, and with thresholds
 cross-validated over the tools, :func:`cv_categories`), the Spearman correlation of its raw
-output against the ToolWeb targets (as ``vote_weights.py``), the seconds per tool (all five tasks, the first mesh's compilations left out), and against the first
-configuration the mean-over-tasks differences with 95% intervals from a paired bootstrap over
-the tools.
+output against the ToolWeb targets (as ``vote_weights.py``), the seconds per tool (all five
+tasks, the first mesh's compilations left out), and against the first configuration the
+mean-over-tasks differences with 95% intervals from a paired bootstrap over the tools.
 
 ToolWeb only: the test scans are never used. Each mesh's results are cached per
 configuration under ``--cache`` (JSON; resumable: an interrupted run continues where it
 stopped).
 
-    python benchmarks/gradient_vs_random.py --configs random_20,gradient_5,gradient_5_10
+    python benchmarks/gradient_vs_random.py   # random_20,gradient_10_5,gradient_10_5_hinf,gradient_5_10
 """
 
 from __future__ import annotations
@@ -114,7 +114,7 @@ def assess(path: Path, mass: float, config: str, cache: Path) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--configs", default="random_20,gradient_5,gradient_5_10",
+    ap.add_argument("--configs", default="random_20,gradient_10_5,gradient_10_5_hinf,gradient_5_10",
                     help="comma-separated <mode>_<seeds>[_<steps>[_h<headroom>]]; the first is the reference")
     ap.add_argument("--cache", default="/tmp/ptool_gradient_vs_random")
     ap.add_argument("--draws", type=int, default=2000, help="bootstrap draws")
