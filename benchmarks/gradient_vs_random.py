@@ -47,9 +47,12 @@ from sims_mjx._calibration import fit_thresholds  # noqa: E402
 from sims_mjx._simulate import categorize  # noqa: E402
 
 
-# accuracy and balanced accuracy with the shipped thresholds, the threshold-free Spearman
-# correlation, and both accuracies under cross-validated thresholds (cv_categories)
-METRICS = ("accuracy", "balanced_accuracy", "spearman", "cv_accuracy", "cv_balanced_accuracy")
+#: reported metric -> (its ``project._metrics`` function, what it scores: ``"cat"`` the
+#: categories under the shipped thresholds, ``"raw"`` the raw outputs (threshold-free), ``"cv"``
+#: the categories under cross-validated thresholds, :func:`cv_categories`)
+METRICS = {"accuracy": ("accuracy", "cat"), "balanced_accuracy": ("balanced_accuracy", "cat"),
+           "spearman": ("spearman", "raw"), "cv_accuracy": ("accuracy", "cv"),
+           "cv_balanced_accuracy": ("balanced_accuracy", "cv")}
 
 
 def parse_config(name: str) -> dict:
@@ -141,21 +144,18 @@ def main() -> None:
     for c in configs:
         s = np.array([runs[c][i]["seconds"] for i in timed])
         out["seconds_per_tool"][c] = {"mean": float(s.mean()), "median": float(np.median(s)), "n": len(s)}
-    raw, cat, cv, truth = {c: {} for c in configs}, {c: {} for c in configs}, {c: {} for c in configs}, {}
+    pred: dict[str, dict[str, dict]] = {kind: {c: {} for c in configs} for kind in ("cat", "raw", "cv")}
+    truth = {}
     for task in TASK_NAMES:
         target, source = targets(task, names, tool_ref, data)
         ok = [i for i in use if target[i] > 0]
         truth[task] = target[ok]
         rows = {}
         for c in configs:
-            raw[c][task] = np.array([runs[c][i]["tasks"][task]["score"] for i in ok])
-            cat[c][task] = np.array([runs[c][i]["tasks"][task]["category"] for i in ok])
-            cv[c][task] = cv_categories(raw[c][task], truth[task])
-            rows[c] = {"accuracy": metrics.accuracy(cat[c][task], truth[task]),
-                       "balanced_accuracy": metrics.balanced_accuracy(cat[c][task], truth[task]),
-                       "spearman": metrics.spearman(raw[c][task], truth[task]),
-                       "cv_accuracy": metrics.accuracy(cv[c][task], truth[task]),
-                       "cv_balanced_accuracy": metrics.balanced_accuracy(cv[c][task], truth[task])}
+            pred["raw"][c][task] = np.array([runs[c][i]["tasks"][task]["score"] for i in ok])
+            pred["cat"][c][task] = np.array([runs[c][i]["tasks"][task]["category"] for i in ok])
+            pred["cv"][c][task] = cv_categories(pred["raw"][c][task], truth[task])
+            rows[c] = {m: getattr(metrics, fn)(pred[kind][c][task], truth[task]) for m, (fn, kind) in METRICS.items()}
         out["tasks"][task] = {"target": source, "n_tools": len(ok), "by_config": rows}
     for c in configs:
         out["mean_over_tasks"][c] = {m: float(np.mean([out["tasks"][k]["by_config"][c][m] or 0.0 for k in TASK_NAMES]))
@@ -163,12 +163,9 @@ def main() -> None:
         log(f"{c}: " + ", ".join(f"{m} {v:.3f}" for m, v in out["mean_over_tasks"][c].items()) +
             f", {out['seconds_per_tool'][c]['mean']:.2f} s per tool")
     for c in configs[1:]:
-        values = {"accuracy": cat, "balanced_accuracy": cat, "spearman": raw, "cv_accuracy": cv,
-                  "cv_balanced_accuracy": cv}
         out["vs_reference"][c] = {
-            m: paired_bootstrap(getattr(metrics, m.removeprefix("cv_")), values[m][configs[0]], values[m][c], truth,
-                                args.draws)
-            for m in METRICS}
+            m: paired_bootstrap(getattr(metrics, fn), pred[kind][configs[0]], pred[kind][c], truth, args.draws)
+            for m, (fn, kind) in METRICS.items()}
         log(f"{c} - {configs[0]}: " + ", ".join(f"{m} {d['difference']:+.3f} {np.round(d['ci95'], 3)}"
                                                 for m, d in out["vs_reference"][c].items()))
     out["seconds"] = time.perf_counter() - t_start
