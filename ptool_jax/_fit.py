@@ -280,9 +280,37 @@ def _scores(P: jax.Array, mask: jax.Array, inliers: jax.Array, S: jax.Array,
         row, j, (col,) = nearest(P, S, [mask], argmin=True)
         return (_symmetric_from(jnp.sqrt(row), col, mask),
                 _mean_over(_to_sample_planes(P, j, S, normals, spacing), inliers))
-    row, _, (col, col_in) = nearest(P, S, [mask, inliers])
+    row, _, (col_in,) = nearest(P, S, [inliers])
+    col = jnp.minimum(col_in, _to_outliers(P, mask, inliers, S))
     p_to_s = jnp.sqrt(row)
     return _symmetric_from(p_to_s, col, mask), _symmetric_from(p_to_s, col_in, inliers)
+
+
+#: At most this many outliers (valid points that are not inliers) get their own small distance
+#: matrix in :func:`_to_outliers`; more take the whole cloud's.
+MAX_OUTLIERS = 32
+
+
+def _to_outliers(P: jax.Array, mask: jax.Array, inliers: jax.Array, S: jax.Array) -> jax.Array:
+    """``(K,)`` each sample's squared distance to its nearest outlier (a valid point of ``P``
+    ``(N, 3)`` that is not an inlier; :data:`~._nearest.FAR` or more if there is none).
+
+    With the inliers' minima, the minima over all valid points are ``min(inliers, outliers)``,
+    without a second pass over the ``(N, K)`` distances: the outlier filter sets aside a few
+    points, if any (:func:`_sparse_point_filter`), so they are gathered into
+    :data:`MAX_OUTLIERS` rows; a cloud with more takes the full pass. Both branches give the
+    same values (``lax.cond``: under ``lax.map`` only one runs). The four sub-fit scores of a
+    cloud: 2.14 -> 1.61 ms (2026-12-22, one core, blocks of 16 clouds, interleaved)."""
+    out = (mask > 0) & (inliers <= 0)
+    n_out = jnp.sum(out)
+    k = min(MAX_OUTLIERS, P.shape[0])
+
+    def few():
+        idx = valid_first(out)[:k]
+        Q = jnp.where((jnp.arange(k) < n_out)[:, None], P[idx], jnp.asarray(FAR_POINT, P.dtype))
+        return nearest(S, Q)[0]
+
+    return jax.lax.cond(n_out <= k, few, lambda: nearest(P, S, [out.astype(P.dtype)])[2][0])
 
 
 def _rim_side(q: jax.Array, w: jax.Array, k: jax.Array) -> jax.Array:
@@ -541,14 +569,20 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
         partial views with :data:`PARTIAL_VIEW`: success 0.80 -> 0.88 on plain shapes)."""
         eye, zero, one = jnp.eye(3, dtype=dtype), jnp.zeros(3, dtype), jnp.asarray(1.0, dtype)
 
-        def one_start(x, R, k):
-            S = _sample_points(_to_sq(x, R, kind, eye, zero, one), k, m, COARSE_SCORE_GRID,
-                               "paraboloid" if kind == SUPERPARABOLOID else "plain")
+        def sample(x, R, k):
+            return _sample_points(_to_sq(x, R, kind, eye, zero, one), k, m, COARSE_SCORE_GRID,
+                                  "paraboloid" if kind == SUPERPARABOLOID else "plain")
+
+        def score(S):
             row, _, cols = nearest(q_lm, S, [] if config.select == "points" else [w_lm])
             p_to_s = jnp.sqrt(row)
             return _mean_over(p_to_s, w_lm) if config.select == "points" else _symmetric_from(p_to_s, cols[0], w_lm)
 
-        return jax.lax.map(lambda a: one_start(*a), (xs, Rs, jax.random.split(key, xs.shape[0])))
+        # the samples of all starts at once, their distances one start at a time (sampled one
+        # start after the other, the solver took 4.13 instead of 3.14 ms per cloud, measured
+        # 2026-12-22 on one core, blocks of 16 clouds)
+        Ss = jax.vmap(sample)(xs, Rs, jax.random.split(key, xs.shape[0]))
+        return jax.lax.map(score, Ss)
 
     use = {name: name in config.subfits for name in SUBFITS}
     # coarse stage: every axis assignment, on few points; keep the best start of each kind

@@ -4,10 +4,17 @@ The fit scores need, for a cloud ``P`` ``(N, 3)`` and a surface sample ``S`` ``(
 each point's nearest sample and each sample's nearest (valid) point. Taking both from one
 ``(N, K)`` squared-distance matrix reads and writes 4 MB per pair at N = K = 1000 in
 float32, several passes of it, at memory speed. :func:`nearest` computes the matrix
-``BLOCK`` sample columns at a time (a block fits the L2 cache) and reduces each block
-while it is there: the same values (the same products and minima), 1.7x faster for the
-four sub-fit scores of a fit (measured, 2026-12-17, one core: 7.1 -> 4.1 ms per cloud,
-bitwise equal).
+``BLOCK`` samples at a time (a block fits the L2 cache) and reduces each block while it is
+there (7.1 -> 4.1 ms per cloud for the four sub-fit scores of a fit, measured 2026-12-17, one
+core). Each block is ``(BLOCK, N)``, samples along the rows, and its squared distances are
+summed coordinate by coordinate, ``sum_c (s_c - p_c)^2``, instead of ``|p|^2 + |s|^2 - 2 p.s``
+from a matrix product of inner size 3: XLA fuses the elementwise form into the reductions,
+and a sample's minimum runs along the contiguous points. Measured 2026-12-22 on one core,
+blocks of 16 clouds, old and new interleaved in one process: the outlier filter 0.60 -> 0.33
+ms per cloud, the solver (its coarse stage's scores) 5.1 -> 4.6 ms, the four sub-fit scores
+unchanged (2.3 ms); ``fit_superquadrics`` at batch 200 on 2 cores 190 -> 226 fits/s. The
+values are the exact squared distances rounded once per term, without the cancellation of
+the product form (whose error grows with ``|p|^2``).
 """
 
 from __future__ import annotations
@@ -26,8 +33,9 @@ FAR = 1e30
 #: A coordinate (m) for points that must never be anyone's nearest: its squared distances
 #: (~3e30) stay finite in float32.
 FAR_POINT = 1e15
-#: Sample columns per block: 1000 x 200 float32 distances are 0.8 MB.
-BLOCK = 200
+#: Samples per block: 100 x 1000 float32 distances are 0.4 MB (100, 200 and 250 measured alike;
+#: 100 divides the 300 samples of the coarse stage's scores as well).
+BLOCK = 100
 
 
 def pairwise_sq(P: jax.Array, S: jax.Array) -> jax.Array:
@@ -37,7 +45,7 @@ def pairwise_sq(P: jax.Array, S: jax.Array) -> jax.Array:
 
 def nearest(P: jax.Array, S: jax.Array, col_masks: Sequence[jax.Array] = (), *, argmin: bool = False,
             exclude_self: bool = False) -> tuple[jax.Array, jax.Array | None, list[jax.Array]]:
-    """Minima of the squared distances of :func:`pairwise_sq` both ways, block by block.
+    """Minima of the squared distances between ``P`` and ``S`` both ways, block by block.
 
     Args:
       P: ``(N, 3)`` points; S: ``(K, 3)`` samples (same units).
@@ -53,35 +61,35 @@ def nearest(P: jax.Array, S: jax.Array, col_masks: Sequence[jax.Array] = (), *, 
     bs = min(BLOCK, K)
     nb = -(-K // bs)
     pad = nb * bs - K
-    # padding samples far away: never a point's nearest, their column minima dropped
+    # padding samples far away: never a point's nearest, their minima dropped
     Sp = jnp.concatenate([S, jnp.full((pad, S.shape[1]), FAR_POINT, S.dtype)]) if pad else S
-    pn = jnp.sum(P * P, 1)
+    PT = P.T  # (3, N): a block's rows run along the points
     # additive masks (not a broadcast where, which XLA CPU materialises: 3x slower, measured)
-    adds = [jnp.where(w > 0, 0.0, FAR).astype(P.dtype)[:, None] for w in col_masks]
-    rows = jnp.arange(N)
+    adds = [jnp.where(w > 0, 0.0, FAR).astype(P.dtype)[None, :] for w in col_masks]
+    points = jnp.arange(N)
 
-    # without column minima, argmin or padding, a block's own points are the (bs, bs) square at rows
-    # k0: only their minima need the self entries masked (the full block's mask took half the
-    # time of the outlier filter, measured)
+    # without sample minima, argmin or padding, a block's own points are the (bs, bs) square at
+    # columns k0: only their minima need the self entries masked (the full block's mask took half
+    # the time of the outlier filter, measured)
     own_square = exclude_self and not col_masks and not pad and not argmin
     eye = jnp.where(jnp.eye(bs, dtype=bool), FAR, 0.0).astype(P.dtype) if own_square else None
 
     def block(carry, a):
-        Sk, k0 = a
-        d2 = jnp.maximum(pn[:, None] + jnp.sum(Sk * Sk, 1)[None, :] - 2.0 * P @ Sk.T, 0.0)
+        Sk, k0 = a  # (bs, 3) samples k0 ... k0 + bs - 1
+        d2 = sum((Sk[:, c:c + 1] - PT[c][None, :]) ** 2 for c in range(PT.shape[0]))  # (bs, N)
         if exclude_self and not own_square:
-            d2 = d2 + jnp.where(rows[:, None] == k0 + jnp.arange(bs)[None, :], FAR, 0.0).astype(d2.dtype)
+            d2 = d2 + jnp.where(k0 + jnp.arange(bs)[:, None] == points[None, :], FAR, 0.0).astype(d2.dtype)
         best, idx = carry
-        m = jnp.min(d2, axis=1)
+        m = jnp.min(d2, axis=0)
         if own_square:
-            own = jnp.min(jax.lax.dynamic_slice_in_dim(d2, k0, bs, axis=0) + eye, axis=1)
+            own = jnp.min(jax.lax.dynamic_slice_in_dim(d2, k0, bs, axis=1) + eye, axis=0)
             m = jax.lax.dynamic_update_slice_in_dim(m, own, k0, axis=0)
         if argmin:
-            j = jnp.argmin(d2, axis=1).astype(jnp.int32) + k0
+            j = jnp.argmin(d2, axis=0).astype(jnp.int32) + k0
             idx = jnp.where(m < best, j, idx)
-        cols = tuple(jnp.min(d2 + a, axis=0) for a in adds)
+        cols = tuple(jnp.min(d2 + a, axis=1) for a in adds)
         return (jnp.minimum(best, m), idx), cols
 
-    init = tie((jnp.full((N,), jnp.inf, P.dtype), jnp.zeros((N,), jnp.int32)), pn[0])  # batched from the start (._carry)
+    init = tie((jnp.full((N,), jnp.inf, P.dtype), jnp.zeros((N,), jnp.int32)), P[0, 0])  # batched from the start (._carry)
     (best, idx), cols = jax.lax.scan(block, init, (Sp.reshape(nb, bs, -1), jnp.arange(nb, dtype=jnp.int32) * bs))
     return best, (idx if argmin else None), [c.reshape(-1)[:K] for c in cols]

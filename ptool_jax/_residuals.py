@@ -181,14 +181,75 @@ def paraboloid_residuals(x: jax.Array, R0: jax.Array, qT: jax.Array, rim: bool =
     return paraboloid_local(local_points(x, R0, qT), x, rim)
 
 
+def _paraboloid_terms(p: jax.Array, a: jax.Array, e: jax.Array):
+    """:func:`paraboloid_local` ``r`` ``(M,)`` at local points ``p`` ``(3, M)`` and its partial
+    derivatives in closed form: by ``p`` (list of 3 ``(M,)``) and by the log scales and the
+    shape (list of 5, the layout's parameters 0-4), the point held fixed.
+
+    The Sampson distance ``F / |grad F|`` needs second derivatives of ``F``. Every factor of
+    ``F`` and ``gx = dF/dx`` is a power, so their differentials are sums of logarithmic ones
+    (``gx = K_x tx`` with ``log K_x = log(2/e1) + (e2/e1 - 1) log(u + v) + log u - log s_x -
+    log a1``, ``u = s_x^(1/e2)``, ``s_x = tx^2 + eps``, ``tx = x / a1``): a few elementwise
+    products per direction, where forward mode pushed 8 tangents through the logarithms and
+    exponentials of ``F`` and its gradient (2026-12-22, one core, blocks of 16 clouds: the
+    solver with the plain and superparaboloid sub-fits 3.09 -> 2.68 ms per cloud). The same
+    values as :func:`paraboloid_local` and its forward-mode derivatives
+    (``tests/test_residuals.py``)."""
+    e1, e2 = e[0], e[1]
+    tx, ty, z = p[0] / a[0], p[1] / a[1], p[2]
+    sx, sy = tx * tx + _EPS, ty * ty + _EPS
+    lsx, lsy = jnp.log(sx), jnp.log(sy)
+    u, v = jnp.exp(lsx / e2), jnp.exp(lsy / e2)  # |tx|^(2/e2), as _section_term
+    xy = u + v
+    pos = xy > 0
+    xy_safe = jnp.where(pos, xy, 1.0)
+    lxy = jnp.log(xy_safe)
+    g = jnp.where(pos, jnp.exp((e2 / e1) * lxy), 0.0)
+    c = jnp.where(pos, (2.0 / e1) * g / xy_safe, 0.0)
+    Kx, Ky = c * u / (sx * a[0]), c * v / (sy * a[1])
+    gx, gy = Kx * tx, Ky * ty
+    F = g - z / a[2]
+    nh = jnp.sqrt(gx * gx + gy * gy + 1.0 / (a[2] * a[2]) + 1e-12)
+    above = z > a[2]
+    r = F / nh + jnp.maximum(z - a[2], 0.0)
+
+    def tangent(dtx=None, dty=None, dla1=None, dla2=None, dla3=None, de1=None, de2=None, dz=None):
+        """``dr`` along one direction (``None``: a zero component)."""
+        add = lambda *t: sum(x for x in t if x is not None)  # noqa: E731
+        dlsx = None if dtx is None else 2.0 * tx * dtx / sx
+        dlsy = None if dty is None else 2.0 * ty * dty / sy
+        # d log u, d log v (u = sx^(1/e2))
+        dlu = add(None if dlsx is None else dlsx / e2, None if de2 is None else -de2 * lsx / (e2 * e2))
+        dlv = add(None if dlsy is None else dlsy / e2, None if de2 is None else -de2 * lsy / (e2 * e2))
+        dlxy = jnp.where(pos, add(u * dlu, v * dlv) / xy_safe, 0.0)
+        # d(e2/e1) log(u + v): the exponent's own change
+        dq = add(None if de2 is None else de2 / e1, None if de1 is None else -e2 * de1 / (e1 * e1))
+        dexp = None if (de1 is None and de2 is None) else lxy * dq
+        dlg = add((e2 / e1) * dlxy, dexp)
+        common = add(None if de1 is None else -de1 / e1, (e2 / e1 - 1.0) * dlxy, dexp)
+        dgx = Kx * add(tx * add(common, dlu, None if dlsx is None else -dlsx, None if dla1 is None else -dla1), dtx)
+        dgy = Ky * add(ty * add(common, dlv, None if dlsy is None else -dlsy, None if dla2 is None else -dla2), dty)
+        dN = 2.0 * (gx * dgx + gy * dgy)
+        dF = g * dlg
+        if dz is not None:
+            dF = dF - dz / a[2]
+        if dla3 is not None:
+            dN = dN - 2.0 * dla3 / (a[2] * a[2])
+            dF = dF + (z / a[2]) * dla3
+        dr = dF / nh - F * dN / (2.0 * nh * nh * nh)
+        rim = add(dz, None if dla3 is None else -a[2] * dla3)
+        return dr if isinstance(rim, int) else dr + jnp.where(above, rim, 0.0)
+
+    dr_dp = [tangent(dtx=1.0 / a[0]), tangent(dty=1.0 / a[1]), tangent(dz=1.0)]
+    dr_dx = [tangent(dtx=-tx, dla1=1.0), tangent(dty=-ty, dla2=1.0), tangent(dla3=1.0), tangent(de1=1.0),
+             tangent(de2=1.0)]
+    return r, dr_dp, dr_dx
+
+
 def paraboloid_jacobian(x: jax.Array, R0: jax.Array, qT: jax.Array, free: np.ndarray) -> tuple[jax.Array, jax.Array]:
     """:func:`paraboloid_residuals` ``r`` ``(M,)`` and its transposed Jacobian ``(F, M)`` over the ``free``
-    parameters: by forward mode at the local points, one elementwise tangent per direction
-    (3 coordinates, the scales and shape), then the pose's chain rule as in
-    :func:`ellipsoid_jacobian` (``jax.jacfwd`` of the whole residual took 3.4x as long, measured)."""
+    parameters: the local derivatives in closed form (:func:`_paraboloid_terms`), then the
+    pose's chain rule as in :func:`ellipsoid_jacobian`."""
     p, d, R, dR = _pose(x, R0, qT)
-    f = lambda pp, xx: paraboloid_local(pp, xx, True)  # noqa: E731
-    r = f(p, x)
-    dr_dp = [jax.jvp(lambda pp: f(pp, x), (p,), (jnp.zeros_like(p).at[j].set(1.0),))[1] for j in range(3)]
-    cols = {i: jax.jvp(lambda xx: f(p, xx), (x,), (jnp.zeros_like(x).at[i].set(1.0),))[1] for i in range(5)}
-    return _with_pose_columns(r, cols, dr_dp, d, R, dR, free)
+    r, dr_dp, dr_dx = _paraboloid_terms(p, jnp.exp(x[_LOGA]), x[_E])
+    return _with_pose_columns(r, dict(enumerate(dr_dx)), dr_dp, d, R, dR, free)

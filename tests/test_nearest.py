@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from ptool_jax import _fit as F
 from ptool_jax._nearest import BLOCK, FAR, nearest, pairwise_sq
 
 
@@ -43,3 +44,20 @@ def test_exclude_self_is_the_nearest_other_point(N):  # square masked alone), pa
     assert float(rowd[0]) < 1e-12 and float(rowd[N - 1]) < 1e-12
     np.testing.assert_allclose(rowd[1:N - 1], (np.asarray(pairwise_sq(Pd, Pd)) + np.diag(np.full(N, FAR))).min(1)[1:N - 1],
                                rtol=1e-9)
+
+
+@pytest.mark.parametrize("n_out", [0, 5, F.MAX_OUTLIERS, F.MAX_OUTLIERS + 1, 300])  # none, few, all gathered, the full pass
+def test_scores_with_outliers_equal_those_of_the_full_matrix(n_out):
+    rng = np.random.default_rng(n_out)
+    P = jnp.asarray(rng.normal(size=(400, 3)), jnp.float32)
+    S = jnp.asarray(rng.normal(size=(350, 3)), jnp.float32)
+    mask = jnp.asarray(np.arange(400) < 380, jnp.float32)  # 20 padded rows
+    inl = np.asarray(mask).copy()
+    inl[rng.choice(380, n_out, replace=False)] = 0.0
+    score, inlier_score = jax.jit(F._scores)(P, mask, jnp.asarray(inl), S)
+    d = np.sqrt(np.asarray(pairwise_sq(P, S), np.float64))
+    valid, ins = np.asarray(mask) > 0, inl > 0
+    ref = d[valid].min(1).mean() + d[valid].min(0).mean()
+    ref_in = d[ins].min(1).mean() + d[ins].min(0).mean()
+    np.testing.assert_allclose([score, inlier_score], [ref, ref_in], rtol=2e-5)
+    assert (n_out == 0) == bool(np.isclose(ref, ref_in, rtol=1e-6))  # the outliers change the score

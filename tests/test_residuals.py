@@ -54,6 +54,9 @@ def test_paraboloid_jacobian_equals_forward_mode():
         idx = np.flatnonzero(free)
         r, J = RS.paraboloid_jacobian(x, R0, qT, free)
         ref = jax.jacfwd(lambda xf: RS.paraboloid_residuals(x.at[idx].set(xf), R0, qT))(x[idx])
+        np.testing.assert_allclose(r, RS.paraboloid_residuals(x, R0, qT), rtol=1e-12, atol=1e-14)
+        p = np.asarray(RS.local_points(x, R0, qT))
+        assert (p[2] > np.exp(x[2])).any() and (p[2] < np.exp(x[2])).any()  # the rim term's both sides
         np.testing.assert_allclose(J.T, ref, rtol=1e-8, atol=1e-10 * float(jnp.max(jnp.abs(ref))))
 
 
