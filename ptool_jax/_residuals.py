@@ -198,13 +198,9 @@ def _paraboloid_terms(p: jax.Array, a: jax.Array, e: jax.Array):
     e1, e2 = e[0], e[1]
     tx, ty, z = p[0] / a[0], p[1] / a[1], p[2]
     sx, sy = tx * tx + _EPS, ty * ty + _EPS
-    lsx, lsy = jnp.log(sx), jnp.log(sy)
-    u, v = jnp.exp(lsx / e2), jnp.exp(lsy / e2)  # |tx|^(2/e2), as _section_term
-    xy = u + v
-    pos = xy > 0
-    xy_safe = jnp.where(pos, xy, 1.0)
+    lsx, lsy = jnp.log(sx), jnp.log(sy)  # u = sx^(1/e2), v likewise
+    u, v, pos, xy_safe, g = _section_term(tx, ty, e1, e2)
     lxy = jnp.log(xy_safe)
-    g = jnp.where(pos, jnp.exp((e2 / e1) * lxy), 0.0)
     c = jnp.where(pos, (2.0 / e1) * g / xy_safe, 0.0)
     Kx, Ky = c * u / (sx * a[0]), c * v / (sy * a[1])
     gx, gy = Kx * tx, Ky * ty
