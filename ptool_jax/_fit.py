@@ -784,25 +784,48 @@ def _workers() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
 
 
-#: Block sizes (clouds per compiled call): two fixed ones, so any batch size reuses at
-#: most two compilations. The solver is vmapped over a block, which pays up to about
-#: 16 clouds (measured per cloud: blocks of 16 1.5x faster than blocks of 4, 1.26x since the
-#: fit's sorts went (2026-12-18, one core); blocks of 32 slower again); a batch uses the
-#: largest block that still gives every core work, and a batch of under 4 clouds per core
-#: one padded block of 4. There is no block of 1: a lone cloud in a block of 4 took 114 ms
-#: against 70 ms alone (2 cores, measured), and every program size costs a compile of
-#: 40-60 s (trace included) in a fresh process without the compile cache. Filling the tail of
-#: a batch with blocks of 4 (200 clouds: 12 x 16 + 2 x 4 instead of 13 x 16, so both cores
-#: finish together) was about 8% faster at batch 200 once compiled, but compiled the second
-#: program in a fresh process: ``ptool demo`` with an empty cache took 141-154 s instead of
-#: 88 (2026-12-18), so one block size per batch it is.
-BLOCK_SIZES = (4, 16)
+#: Block sizes (clouds per compiled call): three fixed ones, so any batch size reuses one of
+#: at most three compilations, and one batch uses one of them (a second program compiled in a
+#: fresh process costs 40-60 s, trace included, without the compile cache: filling the tail
+#: of a batch of 200 with blocks of 4 made ``ptool demo`` on an empty cache take 141-154 s
+#: instead of 88, 2026-12-18). The solver is vmapped over a block, which pays: per cloud on
+#: one core, blocks of 16 were 1.26x faster than blocks of 4 (2026-12-18), and blocks of 16 /
+#: 20 / 25 took 5.76 / 5.61 / 5.51 ms (2026-12-22, 400 clouds, interleaved, minima of 5).
+#: There is no block of 1: a lone cloud in a block of 4 took 114 ms against 70 ms alone.
+BLOCK_SIZES = (4, 16, 25)
 
 
 def _block_size(n_clouds: int, workers: int) -> int:
-    """Clouds per compiled call for a batch of ``n_clouds`` on ``workers`` cores (:data:`BLOCK_SIZES`)."""
+    """Clouds per compiled call for a batch of ``n_clouds`` on ``workers`` cores (:data:`BLOCK_SIZES`).
+
+    The smallest block only when no other is as small as a core's share (per cloud it is the
+    slowest); otherwise, among those that are, the one that leaves the busiest core the
+    fewest cloud slots, padding included, and the larger on a tie.
+    So the projection's batches (multiples of 50 clouds) split evenly into blocks of 25:
+    200 clouds on 2 cores are 4 + 4 blocks of 25, where blocks of 16 were 7 + 6 and one core
+    worked a block longer (2026-12-22, 21 calls of each interleaved in one process: 1.10x
+    faster in the paired median, 14 of 20 pairs faster; median 266 -> 286 fits/s, best 285
+    -> 314)."""
     per_worker = -(-n_clouds // workers)
-    return max([b for b in BLOCK_SIZES if b <= per_worker] or [BLOCK_SIZES[0]])
+    fitting = [b for b in BLOCK_SIZES[1:] if b <= per_worker] or [BLOCK_SIZES[0]]
+
+    def slots(b: int) -> int:
+        return -(-(-(-n_clouds // b)) // workers) * b
+
+    return min(fitting, key=lambda b: (slots(b), -b))
+
+
+#: Clouds whose keys one call of :func:`_cloud_keys` derives (a fixed shape: one compilation).
+KEY_CHUNK = 256
+
+
+@jax.jit
+def _cloud_keys(key: jax.Array, start: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Key data ``(KEY_CHUNK, ...)`` of ``fold_in(key, start + j)`` and each such key's
+    downsampling seed ``(KEY_CHUNK,)`` int32, for ``j < KEY_CHUNK``."""
+    keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(start + jnp.arange(KEY_CHUNK))
+    seeds = jax.vmap(lambda k: jax.random.randint(k, (), 0, 2**31 - 1))(keys)
+    return jax.random.key_data(keys), seeds
 
 
 def fit_superquadrics(
@@ -838,33 +861,37 @@ def fit_superquadrics(
     clouds = [validate_points(np.asarray(c), min_points=min_points, path=f"cloud {i}") for i, c in enumerate(clouds)]
     if isinstance(key, int):
         key = jax.random.key(key)
+    if not jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        key = jax.random.wrap_key_data(key)  # a legacy uint32 key: the same stream, typed
     B = len(clouds)
-    # downsampling seed per cloud, from its own key: independent of the batch layout
-    ckeys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(B))
-    seeds = np.asarray(jax.vmap(lambda k: jax.random.randint(k, (), 0, 2**31 - 1))(ckeys))
-    PM = [prepare_clouds([c], config.n_points, int(sd)) for c, sd in zip(clouds, seeds)]
-    P = np.concatenate([p for p, _ in PM])
-    M = np.concatenate([m for _, m in PM])
     workers = workers or _workers()
     block = _block_size(B, workers)
     n_blocks = -(-B // block)
     pad = n_blocks * block - B
-    P = np.concatenate([P, np.repeat(P[:1], pad, 0)])
-    M = np.concatenate([M, np.repeat(M[:1], pad, 0)])
-    ckeys = jnp.concatenate([ckeys, jnp.repeat(ckeys[:1], pad, 0)])
-    dt = jnp.dtype(config.dtype)
+    # keys and downsampling seeds per cloud (and per padding slot), from fold_in(key, i):
+    # independent of the batch layout. Host-side work is NumPy and fixed-shape programs, so a
+    # new batch size compiles nothing but, at most, a new block size's fit program.
+    kd, seeds = zip(*(jax.tree.map(np.asarray, _cloud_keys(key, s)) for s in range(0, B + pad, KEY_CHUNK)))
+    kd, seeds = np.concatenate(kd), np.concatenate(seeds)
+    PM = [prepare_clouds([c], config.n_points, int(sd)) for c, sd in zip(clouds, seeds)]
+    P = np.concatenate([p for p, _ in PM] + [PM[0][0]] * pad)
+    M = np.concatenate([m for _, m in PM] + [PM[0][1]] * pad)
+    dt, impl = np.dtype(config.dtype), jax.random.key_impl(key)
 
     def run(i):
         sl = slice(i * block, (i + 1) * block)
-        return jax.block_until_ready(_fit_batch(jnp.asarray(P[sl], dt), jnp.asarray(M[sl], dt), ckeys[sl], config=config))
+        keys = jax.random.wrap_key_data(kd[sl], impl=impl)
+        out = _fit_batch(P[sl].astype(dt), M[sl].astype(dt), keys, config=config)
+        return jax.tree.map(np.asarray, out)
 
-    outs = []
     with ThreadPoolExecutor(workers) as ex:
         bar = progress_bar(ex.map(run, range(n_blocks)), total=B, enabled=progress, desc="fitting", unit="cloud",
                            step=block)
         outs = list(bar)
-    res = jax.tree.map(lambda *v: jnp.concatenate(v)[:B], *outs)
-    return jax.tree.map(lambda v: v.astype(jnp.float64) if jnp.issubdtype(v.dtype, jnp.floating) else v, res)
+    # concatenated in NumPy and device_put: jnp operations (jnp.asarray included) compile anew
+    # for every batch size, 1.5-2 s in all (measured)
+    return jax.tree.map(lambda *v: jax.device_put(np.concatenate(v)[:B].astype(
+        np.float64 if np.issubdtype(v[0].dtype, np.floating) else v[0].dtype)), *outs)
 
 
 def fit_superquadric(points: np.ndarray, key: jax.Array | int = 0, config: FitConfig = FitConfig()) -> FitResult:

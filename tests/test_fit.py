@@ -117,6 +117,30 @@ def test_deterministic_and_no_recompilation_for_a_second_batch():
     assert c.sq.scale.shape == (2, 3)
 
 
+def test_a_new_batch_size_compiles_nothing_once_its_block_size_has_been_compiled():
+    # host-side jnp operations would compile per batch size (1.5-2 s a call, measured): the keys
+    # come from one fixed-shape program, the blocks' outputs are joined in NumPy
+    rng = np.random.default_rng(9)
+    clouds = _clouds([random_sq(rng, "plain") for _ in range(7)], n=300)
+    pt.fit_superquadrics(clouds[:6], 1)  # blocks of 4
+    compiles = []
+
+    def listener(event, duration, **kwargs):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiles.append(duration)
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        fits = {n: pt.fit_superquadrics(clouds[:n], 1) for n in (7, 5, 3)}
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    assert compiles == []
+    # and the layout does not change a cloud's fit: cloud 2 is fitted with fold_in(key, 2) in each
+    for n in (7, 5):
+        np.testing.assert_allclose(np.asarray(fits[n].sq.scale[2]), np.asarray(fits[3].sq.scale[2]), rtol=1e-5)
+        assert fits[n].fit_score.dtype == np.float64 and np.issubdtype(fits[n].subfit.dtype, np.integer)
+
+
 def test_results_do_not_depend_on_the_number_of_workers():
     # 8 clouds: two blocks of 4, one after the other on one worker or side by side on two
     rng = np.random.default_rng(8)
@@ -128,15 +152,24 @@ def test_results_do_not_depend_on_the_number_of_workers():
 
 @pytest.mark.parametrize("workers", [1, 2, 3])
 def test_block_size_covers_the_batch_and_gives_every_core_a_block(workers):
-    small, large = F.BLOCK_SIZES
-    for n in range(1, 230):
+    small = min(F.BLOCK_SIZES)
+    for n in range(1, 1100):
         size = F._block_size(n, workers)
-        plan = (size,) * -(-n // size)
+        n_blocks = -(-n // size)
         assert size in F.BLOCK_SIZES
-        assert 0 <= sum(plan) - n < size  # padding only in the last block
+        assert 0 <= n_blocks * size - n < size  # padding only in the last block
         # every core gets a block where the batch allows one
-        assert len(plan) >= min(workers, -(-n // small))
-    assert F._block_size(200, 2) == large and F._block_size(3, 2) == small
+        assert n_blocks >= min(workers, -(-n // small))
+        # no other block size would leave the busiest core fewer cloud slots
+        busiest = -(-n_blocks // workers) * size
+        # (blocks of 4, the slowest per cloud, only when no larger one fits a core's share)
+        for b in F.BLOCK_SIZES:
+            if small < b <= -(-n // workers):
+                assert busiest <= -(-(-(-n // b)) // workers) * b
+    # the projection's 200 clouds on 2 cores: 4 + 4 blocks of 25, no core a block behind
+    assert F._block_size(200, 2) == 25 and F._block_size(1000, 2) == 25
+    assert F._block_size(64, 2) == 16 and F._block_size(70, 2) == 16 and F._block_size(3, 2) == small
+    assert all(F._block_size(n, w) > small for w in (1, 2, 3) for n in range(16 * w, 1100))
 
 
 def test_a_cloud_in_a_vmapped_block_is_fitted_independently_of_its_companions():
