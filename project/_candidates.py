@@ -105,6 +105,8 @@ def candidate_features(grasp: pt.Superquadric, action: pt.Superquadric, mass: fl
     of the p-tools with these batched grasp/action SQs (cloud frame), in chunks of a fixed size
     (padded) so one compilation serves every cloud."""
     K = grasp.scale.shape[0]
+    # indexed in NumPy: a jnp gather compiles for every candidate count, i.e. for every cloud
+    grasp, action = jax.tree.map(np.asarray, (grasp, action))
     out = []
     for s in range(0, K, chunk):
         idx = np.arange(s, s + chunk) % K if K >= chunk else np.arange(chunk) % K
@@ -184,8 +186,10 @@ def build_candidates(points: np.ndarray, regions: list[np.ndarray], fits: pt.Fit
     o_idx = np.array([r[2] for r in rows])
     fit_k = np.array([r[3] for r in rows])
     alts = jax.vmap(pt.alternative_orientations)(sqs)  # (M, 6)
-    grasp = jax.tree.map(lambda v: v[g_idx], sqs)
-    action = jax.tree.map(lambda v: v[a_idx, o_idx], alts)
+    # the candidates' SQs gathered in NumPy: jnp indexing by these (K,) index arrays compiled 23
+    # small programs for every new candidate count K, i.e. for every cloud (1.2-2.5 s a tool)
+    grasp = jax.tree.map(lambda v: np.asarray(v)[g_idx], sqs)
+    action = jax.tree.map(lambda v: np.asarray(v)[a_idx, o_idx], alts)
     vec, feat, rot, trans = candidate_features(grasp, action, mass)
     return CandidateSet(g_idx, a_idx, o_idx, fit_k, vec, feat, rot, trans, sqs, alts, np.asarray(fits.fit_score),
                         np.asarray(d), np.asarray(P))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import io
 
+import jax
 import pytest
 
 import ptool_jax as pt
@@ -24,6 +25,24 @@ def data_dir():
     if d is None:
         pytest.skip("shared data directory not found (../shared/data or PTOOL_DATA)")
     return d
+
+
+@contextlib.contextmanager
+def new_programs():
+    """A list that collects one entry per program JAX lowers inside the ``with`` block: every
+    program it had not built in this process, whether or not the persistent compile cache
+    then holds its compiled code (so an empty list means nothing was traced and compiled)."""
+    seen: list[float] = []
+
+    def listener(event, duration, **kwargs):
+        if event == "/jax/core/compile/jaxpr_to_mlir_module_duration":
+            seen.append(duration)
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        yield seen
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
 
 
 def run_cli(argv) -> tuple[int, str, str]:

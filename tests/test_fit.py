@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import ptool_jax as pt
-from conftest import random_sq
+from conftest import new_programs, random_sq
 from ptool_jax import _fit as F
 from ptool_jax._fit import _fit_batch
 from ptool_jax._metrics import surface_chamfer
@@ -123,18 +123,9 @@ def test_a_new_batch_size_compiles_nothing_once_its_block_size_has_been_compiled
     rng = np.random.default_rng(9)
     clouds = _clouds([random_sq(rng, "plain") for _ in range(7)], n=300)
     pt.fit_superquadrics(clouds[:6], 1)  # blocks of 4
-    compiles = []
-
-    def listener(event, duration, **kwargs):
-        if event == "/jax/core/compile/backend_compile_duration":
-            compiles.append(duration)
-
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
+    with new_programs() as programs:
         fits = {n: pt.fit_superquadrics(clouds[:n], 1) for n in (7, 5, 3)}
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
-    assert compiles == []
+    assert programs == []
     # and the layout does not change a cloud's fit: cloud 2 is fitted with fold_in(key, 2) in each
     for n in (7, 5):
         np.testing.assert_allclose(np.asarray(fits[n].sq.scale[2]), np.asarray(fits[3].sq.scale[2]), rtol=1e-5)

@@ -11,6 +11,7 @@ import pytest
 
 import ptool_jax as pt
 import project
+from conftest import new_programs
 from project import _candidates as C
 
 HANDLE = pt.Superquadric.create(scale=(0.015, 0.015, 0.12), shape=(0.5, 1.0))
@@ -50,6 +51,16 @@ def hammer():
 def result(hammer):
     pts, _ = hammer
     return project.project(pts, ReachTask(), 0.5, seed=0, **SMALL)
+
+
+def test_a_second_cloud_builds_no_new_program(result):
+    # the candidates' SQs were gathered with jnp indexing, which built 23 small programs for
+    # every new candidate count, i.e. for every cloud of a dataset (1.2-2.5 s a tool, measured)
+    other, _ = _cloud(seed=3, n=700)
+    with new_programs() as programs:
+        r = project.project(other, ReachTask(), 0.5, seed=0, **SMALL)
+    assert r.n_candidates != result.n_candidates
+    assert programs == []
 
 
 def test_seed_regions_are_spheres_with_enough_points():
