@@ -19,7 +19,7 @@ import numpy as np
 
 import ptool_jax as pt
 from ptool_jax._aot import exported
-from ptool_jax._ptool import ORIENTATION_TOLERANCE
+from ptool_jax._ptool import ORIENTATION_TOLERANCE, _ptool_arrays, ptool_arrays
 
 #: Resampling grid of the scoring samples (coarser than the sampler's default: the
 #: grid dominates the cost of a few hundred samples, and scores need no more).
@@ -94,28 +94,17 @@ def pair_fit_scores(d: jax.Array, e: jax.Array, mask: jax.Array, gi: jax.Array, 
     return jax.lax.map(one, (gi, aj), batch_size=1024)
 
 
-@jax.jit
-def _ptools(grasp: pt.Superquadric, action: pt.Superquadric, mass: jax.Array):
-    p = jax.vmap(pt.PTool.from_superquadrics, (0, 0, None))(grasp, action, mass)
-    return jax.vmap(pt.PTool.to_vector)(p), jax.vmap(pt.PTool.features)(p), p.rotation, p.translation
+_ptools = _ptool_arrays  # the p-tools' vectors, features and placement (used by _project too)
 
 
 def candidate_features(grasp: pt.Superquadric, action: pt.Superquadric, mass: float, chunk: int = 8192):
     """Vectors ``(K, 25)``, features ``(K, 31)``, rotations ``(K, 3, 3)``, translations ``(K, 3)``
     of the p-tools with these batched grasp/action SQs (cloud frame), in chunks of a fixed size
-    (padded) so one compilation serves every cloud."""
-    K = grasp.scale.shape[0]
-    # indexed in NumPy: a jnp gather compiles for every candidate count, i.e. for every cloud
-    grasp, action = jax.tree.map(np.asarray, (grasp, action))
-    out = []
-    for s in range(0, K, chunk):
-        idx = np.arange(s, s + chunk) % K if K >= chunk else np.arange(chunk) % K
-        g = jax.tree.map(lambda v: v[idx], grasp)
-        a = jax.tree.map(lambda v: v[idx], action)
-        res = _ptools(g, a, jnp.asarray(mass, jnp.float64))
-        n = min(chunk, K - s)
-        out.append([np.asarray(r)[:n] for r in res])
-    return tuple(np.concatenate([o[i] for o in out]) for i in range(4))
+    (padded) so one compilation serves every cloud (:func:`ptool_jax._ptool.ptool_arrays`).
+    Chunks of 512 would be faster (5 ms per call against 148 ms for 8192 rows, so about 0.1 s
+    per tool) but round differently in the last bit, which moved a gradient-mode winner on a
+    kinect scan (measured 2026-12-22): kept at 8192, so results stay as they were."""
+    return ptool_arrays(grasp, action, mass, chunk)
 
 
 @jax.jit

@@ -181,6 +181,45 @@ def alternative_orientations(sq: Superquadric) -> Superquadric:
     return jax.vmap(one)(turns, jnp.asarray(_SCALE_PERMS))
 
 
+# ---------------------------------------------------------------------- many p-tools at once
+
+
+@jax.jit
+def _ptool_arrays(grasp: Superquadric, action: Superquadric, mass: jax.Array):
+    """Vectors ``(K, 25)``, features ``(K, 31)``, rotations ``(K, 3, 3)`` and translations
+    ``(K, 3)`` of the p-tools of batched grasp / action SQs ``(K,)`` (cloud frame)."""
+    p = jax.vmap(PTool.from_superquadrics, (0, 0, None))(grasp, action, mass)
+    return jax.vmap(PTool.to_vector)(p), jax.vmap(PTool.features)(p), p.rotation, p.translation
+
+
+#: Rows per call of :func:`_ptool_arrays` in :func:`ptool_arrays` for a tool's extracted p-tools
+#: (tens): 0.7 ms a call (512 rows took 5 ms, 8192 rows 148 ms; compiling 2-3 s each).
+PTOOL_CHUNK = 64
+
+
+def ptool_arrays(grasp: Superquadric, action: Superquadric, mass: float, chunk: int = PTOOL_CHUNK):
+    """:func:`_ptool_arrays` on ``K`` pairs in calls of ``chunk`` rows (the last one padded by
+    repeating rows), gathered in NumPy: one compilation per ``chunk`` serves every ``K``.
+    Eager, a ``vmap`` of :meth:`PTool.from_superquadrics` compiled 85-95 small programs for
+    each new ``K`` (measured: 1.8-3.8 s per ToolWeb mesh in :func:`extract_ptools`, against
+    0.15-0.41 s now).
+
+    Returns NumPy ``(vectors (K, 25), features (K, 31), rotations (K, 3, 3), translations (K, 3))``."""
+    grasp, action = jax.tree.map(np.asarray, (grasp, action))
+    K = grasp.scale.shape[0]
+    out = []
+    for s in range(0, K, chunk):
+        idx = np.arange(s, s + chunk) % K if K >= chunk else np.arange(chunk) % K
+        res = _ptool_arrays(jax.tree.map(lambda v: v[idx], grasp), jax.tree.map(lambda v: v[idx], action),
+                            jnp.asarray(mass, jnp.float64))
+        n = min(chunk, K - s)
+        out.append([np.asarray(r)[:n] for r in res])
+    return tuple(np.concatenate([o[i] for o in out]) for i in range(4))
+
+
+_alternatives = jax.jit(alternative_orientations)
+
+
 # ---------------------------------------------------------------------- extraction
 
 
@@ -245,12 +284,13 @@ def extract_ptools(
         raise ValueError(f"no segment has at least {min_segment_points} points")
     ids = np.array([s for s, _ in segs])
     fits = fit_superquadrics([p for _, p in segs], key, progress=progress)
+    # one segment's SQ at a time, from NumPy (jnp indexing compiles per segment count), so
+    # a new mesh builds no new program
+    sqs = [jax.tree.map(lambda v, i=i: np.asarray(v)[i], fits.sq) for i in range(len(segs))]
     # orientation scores against each segment's (downsampled) points
     P, M = prepare_clouds([p for _, p in segs], 1000, seed=key)
     alt_scores = np.stack([
-        np.asarray(_orientation_scores(jax.tree.map(lambda v: v[i], fits.sq), jnp.asarray(P[i]), jnp.asarray(M[i]),
-                                       jax.random.key(key + i)))
-        for i in range(len(segs))
+        np.asarray(_orientation_scores(sq, P[i], M[i], jax.random.key(key + i))) for i, sq in enumerate(sqs)
     ])  # (S, 6); column 0 re-scores the fit itself with the same sample size
     keep = alt_scores <= tolerance * alt_scores[:, :1]
     keep[:, 0] = True
@@ -263,11 +303,10 @@ def extract_ptools(
     gi = np.array([r[0] for r in rows])
     aj = np.array([r[1] for r in rows])
     oo = np.array([r[2] for r in rows])
-    grasp = jax.tree.map(lambda v: v[gi], fits.sq)
-    alts = jax.vmap(alternative_orientations)(fits.sq)  # (S, 6)
+    grasp = jax.tree.map(lambda *v: np.stack(v)[gi], *sqs)
+    alts = jax.tree.map(lambda *v: np.stack(v), *[jax.tree.map(np.asarray, _alternatives(sq)) for sq in sqs])  # (S, 6)
     action = jax.tree.map(lambda v: v[aj, oo], alts)
-    pt = jax.vmap(PTool.from_superquadrics, (0, 0, None))(grasp, action, float(mass))
-    vec = np.asarray(jax.vmap(PTool.to_vector)(pt))
+    vec, _, rotations, translations = ptool_arrays(grasp, action, float(mass))
     fit_score = scores[gi] * (gi != aj) + alt_scores[aj, oo] / alt_scores[aj, 0] * scores[aj]
     return ExtractedPTools(
         vectors=vec,
@@ -278,8 +317,8 @@ def extract_ptools(
         segment_ids=ids,
         segment_sqs=fits.sq,
         segment_scores=scores,
-        rotations=np.asarray(pt.rotation),
-        translations=np.asarray(pt.translation),
+        rotations=rotations,
+        translations=translations,
     )
 
 

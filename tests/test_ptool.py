@@ -9,7 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import ptool_jax as pt
-from conftest import random_sq
+from conftest import new_programs, random_sq
 from ptool_jax._superquadric import stack
 
 
@@ -116,6 +116,24 @@ def test_extraction_from_a_segmented_tool():
     assert np.all(ex.fit_score > 0)
     with pytest.raises(ValueError, match="mass"):
         pt.extract_ptools([(1, p1)], mass=-1.0)
+
+
+def test_a_tool_with_another_segment_count_builds_no_new_program():
+    # eager, the p-tools' vmap compiled 85-95 small programs per new pair count (1.8-3.8 s a
+    # ToolWeb mesh, measured); they are built in fixed-size chunks now
+    handle, head = _hammer()
+    parts = [np.asarray(pt.sample_surface(sq, jax.random.key(i), 600).points) for i, sq in enumerate((handle, head))]
+    two = pt.extract_ptools([(1, parts[0]), (2, parts[1])], mass=0.45)
+    third = parts[1][:300] + np.array([0.0, 0.0, 0.08])
+    with new_programs() as programs:
+        three = pt.extract_ptools([(1, parts[0]), (2, parts[1]), (3, third)], mass=0.45)
+    assert programs == [] and len(three.vectors) > len(two.vectors)
+    # the chunked p-tools are the same as one p-tool at a time
+    row = np.flatnonzero((three.grasp_segment == 1) & (three.action_segment == 2) & (three.orientation == 0))[0]
+    grasp = jax.tree.map(lambda v: v[0], three.segment_sqs)
+    action = jax.tree.map(lambda v: v[1], three.segment_sqs)
+    np.testing.assert_allclose(three.vectors[row], pt.PTool.from_superquadrics(grasp, action, 0.45).to_vector(),
+                               rtol=1e-12, atol=1e-15)
 
 
 def test_single_segment_tool_gives_single_part_ptools():
