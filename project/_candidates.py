@@ -19,7 +19,7 @@ import numpy as np
 
 import ptool_jax as pt
 from ptool_jax._aot import exported
-from ptool_jax._ptool import ORIENTATION_TOLERANCE, _ptool_arrays, ptool_arrays
+from ptool_jax._ptool import ORIENTATION_TOLERANCE, ptool_arrays
 
 #: Resampling grid of the scoring samples (coarser than the sampler's default: the
 #: grid dominates the cost of a few hundred samples, and scores need no more).
@@ -92,9 +92,6 @@ def pair_fit_scores(d: jax.Array, e: jax.Array, mask: jax.Array, gi: jax.Array, 
         return jnp.sum(w * jnp.minimum(d[g], d[a])) + 0.5 * (e[g] + e[a])
 
     return jax.lax.map(one, (gi, aj), batch_size=1024)
-
-
-_ptools = _ptool_arrays  # the p-tools' vectors, features and placement (used by _project too)
 
 
 def candidate_features(grasp: pt.Superquadric, action: pt.Superquadric, mass: float, chunk: int = 8192):

@@ -18,8 +18,9 @@ import jax.numpy as jnp
 import numpy as np
 
 import ptool_jax as pt
+from ptool_jax._ptool import _ptool_arrays
 
-from ._candidates import CandidateSet, _ptools, build_candidates
+from ._candidates import CandidateSet, build_candidates
 from ._defaults import DEFAULT_WEIGHTS
 from ._gradient import GradientConfig, refine
 from ._seeding import SeedConfig, seed_regions
@@ -266,7 +267,7 @@ def _assess(shared: _Shared, task: str | TaskFunctionLike, mass: float, weights:
                      fit_range=(c.fit[inside].min(), c.fit[inside].max()),
                      output_bounds=tf.output_bounds() if hasattr(tf, "output_bounds") else None, config=gradient)
         # the refined p-tools' features in one compiled call (op by op: ~0.25 s per task)
-        ok = _domain(tf, np.asarray(_ptools(ref.grasp, ref.action, jnp.asarray(mass, jnp.float64))[1]))
+        ok = _domain(tf, np.asarray(_ptool_arrays(ref.grasp, ref.action, jnp.asarray(mass, jnp.float64))[1]))
         j = int(np.argmax(np.where(ok, ref.vote, -np.inf)))
         if ok[j] and ref.vote[j] > best_vote:
             g_sq = jax.tree.map(lambda v: v[j], ref.grasp)

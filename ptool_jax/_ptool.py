@@ -207,11 +207,11 @@ def ptool_arrays(grasp: Superquadric, action: Superquadric, mass: float, chunk: 
     Returns NumPy ``(vectors (K, 25), features (K, 31), rotations (K, 3, 3), translations (K, 3))``."""
     grasp, action = jax.tree.map(np.asarray, (grasp, action))
     K = grasp.scale.shape[0]
+    m = jnp.asarray(mass, jnp.float64)
     out = []
     for s in range(0, K, chunk):
         idx = np.arange(s, s + chunk) % K if K >= chunk else np.arange(chunk) % K
-        res = _ptool_arrays(jax.tree.map(lambda v: v[idx], grasp), jax.tree.map(lambda v: v[idx], action),
-                            jnp.asarray(mass, jnp.float64))
+        res = _ptool_arrays(jax.tree.map(lambda v: v[idx], grasp), jax.tree.map(lambda v: v[idx], action), m)
         n = min(chunk, K - s)
         out.append([np.asarray(r)[:n] for r in res])
     return tuple(np.concatenate([o[i] for o in out]) for i in range(4))
@@ -284,9 +284,10 @@ def extract_ptools(
         raise ValueError(f"no segment has at least {min_segment_points} points")
     ids = np.array([s for s, _ in segs])
     fits = fit_superquadrics([p for _, p in segs], key, progress=progress)
-    # one segment's SQ at a time, from NumPy (jnp indexing compiles per segment count), so
-    # a new mesh builds no new program
-    sqs = [jax.tree.map(lambda v, i=i: np.asarray(v)[i], fits.sq) for i in range(len(segs))]
+    # the SQs indexed in NumPy (jnp indexing compiles per segment count), one segment at a time
+    # where a program takes one, so a new mesh builds no new program
+    seg_sqs = jax.tree.map(np.asarray, fits.sq)
+    sqs = [jax.tree.map(lambda v, i=i: v[i], seg_sqs) for i in range(len(segs))]
     # orientation scores against each segment's (downsampled) points
     P, M = prepare_clouds([p for _, p in segs], 1000, seed=key)
     alt_scores = np.stack([
@@ -303,7 +304,7 @@ def extract_ptools(
     gi = np.array([r[0] for r in rows])
     aj = np.array([r[1] for r in rows])
     oo = np.array([r[2] for r in rows])
-    grasp = jax.tree.map(lambda *v: np.stack(v)[gi], *sqs)
+    grasp = jax.tree.map(lambda v: v[gi], seg_sqs)
     alts = jax.tree.map(lambda *v: np.stack(v), *[jax.tree.map(np.asarray, _alternatives(sq)) for sq in sqs])  # (S, 6)
     action = jax.tree.map(lambda v: v[aj, oo], alts)
     vec, _, rotations, translations = ptool_arrays(grasp, action, float(mass))
