@@ -81,6 +81,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--min-points", type=int, default=20)
     ap.add_argument("--no-warmup", action="store_true", help="time the compile as part of the fit call")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--multistart", action="store_true", help="fit with FitConfig(multistart=True)")
     a = ap.parse_args(argv)
     if a.quick and a.max_files is None:
         a.max_files = 4
@@ -122,7 +123,7 @@ def main(argv=None) -> dict:
     if not segs:
         return emit({"benchmark": "fit_toolweb", "skipped": "no segment with enough points"}, a.out)
 
-    cfg = pt.FitConfig()
+    cfg = pt.FitConfig(multistart=a.multistart)
     clouds = [s["points"] for s in segs]
     key = jax.random.key(a.seed)
     warm_s = None
@@ -169,7 +170,7 @@ def main(argv=None) -> dict:
         "timing_note": ("fit_call_s excludes JIT compile (a warm-up call compiled the block size first)"
                         if warm_s is not None else "fit_call_s includes JIT compile"),
         "cores": ptool_workers(),
-        "config": "pt.FitConfig()",
+        "config": f"pt.FitConfig(multistart={a.multistart})",
         "relative_score": {
             "definition": "fit_score (D(P,S)+D(S,P), m) / (half the segment's bounding-box diagonal, m)",
             "median": float(np.median(rel)),

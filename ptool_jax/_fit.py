@@ -16,7 +16,8 @@ Per cloud (METHOD.md 2):
    ``F`` vanishes on its surface); scales are capped by the data's extent in the SQ's
    own frame (the paper's bounding-box bounds); the tapered sub-fit starts from the
    plain fit with each of its axes as the tapering axis, the bent one from a
-   least-squares estimate of the data's bending;
+   least-squares estimate of the data's bending (``FitConfig.multistart``, for partial
+   views, adds tapered starts and superparaboloid starts from a quadric fit);
 4. the paper's score ``D(P,S) + D(S,P)`` (mean nearest-neighbour distances between the
    cloud and a surface sample of the same size, metres) of each sub-fit; the lowest
    (on the non-outlier points; the simpler sub-fit on near ties) is chosen and its
@@ -39,6 +40,7 @@ from ._aot import exported
 from ._lm import lm_minimise
 from ._nearest import FAR_POINT, nearest
 from ._order import masked_quantile, smallest, valid_first, weighted_median
+from ._quadric import paraboloid_starts
 from ._residuals import (_B, _E, _K, _LOGA, _T, _W, ellipsoid_jacobian, ellipsoid_residuals, local_points,
                          paraboloid_jacobian, paraboloid_local, paraboloid_residuals, undeform)
 from ._rotation import matrix_to_euler_zyz, rot_z, rotvec_to_matrix
@@ -105,6 +107,14 @@ class FitConfig(NamedTuple):
       turned 45 degrees about z; EMS's similarity candidates, Liu et al. 2022) and keeps the
       one with the lower mean squared residual. Twice the plain fine stage's work; on in
       :data:`PARTIAL_VIEW`, off by default (projection's fits are unchanged).
+    multistart: more starts for the tapered and superparaboloid sub-fits, against the local
+      minima of partial views: the tapered sub-fit also tries each axis of the coarse stage's
+      three starts (and of the similarity start's plain fit) as its tapering axis (15 starts
+      of one LM stage instead of 3); the superparaboloid also starts from the axes of an
+      algebraic quadric fit (:func:`._quadric.paraboloid_starts`) and runs its fine stage from
+      the best PCA start, the best quadric start and the e2 dual of the better one, all three
+      scored like sub-fits (:func:`_candidates`). On in :data:`PARTIAL_VIEW` (its partial views:
+      tapered 0.74 -> 0.88, superparaboloid 0.54 -> 0.92; 1.7x its fit time), off by default.
     dtype: solver precision of the host wrappers. float32 measured as accurate as
       float64 on the synthetic benchmark (clouds are centred and scaled to unit size
       first) and 2-2.5x faster; :func:`fit_points` itself runs in its input's dtype.
@@ -124,6 +134,7 @@ class FitConfig(NamedTuple):
     dtype: str = "float32"
     select: str = "symmetric"
     similarity: bool = False
+    multistart: bool = False
 
     def check(self) -> "FitConfig":
         """``self``, or a ValueError naming the bad field (a typo must not silently
@@ -146,8 +157,10 @@ class FitConfig(NamedTuple):
 #: 0.68 on tapered and 0.00 to 0.40 on bent ones; the similarity start (``similarity=True``,
 #: 2026-12-17) then 0.88 to 0.94 on plain partial views and 0.96 to 1.00 with 20% outliers;
 #: choosing the sub-fit by the distance to the samples' tangent planes (:func:`_select`)
-#: then 0.94 to 1.00 on plain, 0.68 to 0.74 on tapered and 0.40 to 0.60 on bent partial views.
-PARTIAL_VIEW = FitConfig(cost="radial", extent="radius", select="points", similarity=True)
+#: then 0.94 to 1.00 on plain, 0.68 to 0.74 on tapered and 0.40 to 0.60 on bent partial views;
+#: more starts (``multistart=True``, 2026-12-22) then 0.74 to 0.88 on tapered and 0.54 to 0.92 on
+#: superparaboloid partial views.
+PARTIAL_VIEW = FitConfig(cost="radial", extent="radius", select="points", similarity=True, multistart=True)
 
 
 class FitResult(NamedTuple):
@@ -518,14 +531,25 @@ def _init(half, R0, kind, e_init):
 class _Solved(NamedTuple):
     """The solver's output for one cloud, before scoring (internal)."""
 
-    sqs: Superquadric  # (4,) the best fit of each sub-fit (order of SUBFITS), cloud frame
-    keys: jax.Array  # (4,) PRNG keys of their surface samples for the scores
+    sqs: Superquadric  # (S,) the fit in each slot (_slot_variants: the 4 sub-fits, then candidates)
+    keys: jax.Array  # (S,) PRNG keys of their surface samples for the scores
+
+
+def _candidates(config: FitConfig) -> tuple[int, ...]:
+    """The sub-fit (index into :data:`SUBFITS`) of each candidate that ``multistart`` adds to the
+    four sub-fits' slots; they are scored like the sub-fits, and the best of a sub-fit's slots by
+    the selection score is that sub-fit: two superparaboloids, from the best quadric start and
+    from the e2 dual of the better of the two coarse winners. (A bent candidate from the
+    similarity start's plain fit gained one of 50 bent partial views, 0.60 -> 0.62, for a
+    third more bent work and a score: not added.)"""
+    return (3, 3) if config.multistart and "paraboloid" in config.subfits else ()
 
 
 def _slot_variants(config: FitConfig) -> tuple[str, ...]:
-    """What the SQ in each of the 4 result slots (order of :data:`SUBFITS`) is: the last one is
-    the plain fit again when the paraboloid sub-fit is skipped."""
-    return SUBFITS[:3] + ("paraboloid" if "paraboloid" in config.subfits else "plain",)
+    """What the SQ in each solver slot is: the 4 sub-fits (order of :data:`SUBFITS`; the last one
+    is the plain fit again when the paraboloid sub-fit is skipped), then :func:`_candidates`."""
+    base = SUBFITS[:3] + ("paraboloid" if "paraboloid" in config.subfits else "plain",)
+    return base + tuple(SUBFITS[j] for j in _candidates(config))
 
 
 def _inliers(points: jax.Array, mask: jax.Array, config: FitConfig) -> jax.Array:
@@ -618,11 +642,17 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
     if use["tapered"]:
         # tapering runs along z: try each axis of the plain fit as the tapering axis
         # (one stage from each, then the best one continues)
-        xs0, Rs0 = jax.vmap(lambda k: _axis_on_z(xe, Re, k))(jnp.arange(3))
+        xb_, Rb_ = xe[None], Re[None]  # the fits whose axes are tried
+        if config.multistart:
+            xb_, Rb_ = (xes, R2) if config.similarity else (xb_, Rb_)
+            xb_, Rb_ = jnp.concatenate([xb_, x_ell]), jnp.concatenate([Rb_, R_ell])
+        xs0, Rs0 = jax.vmap(lambda x, R: jax.vmap(lambda k: _axis_on_z(x, R, k))(jnp.arange(3)))(xb_, Rb_)
+        xs0, Rs0 = xs0.reshape(-1, _NPAR), Rs0.reshape(-1, 3, 3)
         xts, cts = jax.vmap(lambda x0, R0: run(x0, R0, "tapered", m, 1, 0))(xs0, Rs0)
         xt, Rt = xts[jnp.argmin(cts)], Rs0[jnp.argmin(cts)]
         if rs > 1:
             xt, _ = run(xt, Rt, "tapered", m, rs - 1, 0)
+    extras = []  # (x (k, 14), R (k, 3, 3)) of the candidates, in the order of _candidates
     if use["bent"]:
         xb0, Rb = _bend_init(xl, Rl, q_lm, w_lm)
         xb, _ = run(xb0, Rb, "bent", m, rs, 0)
@@ -632,23 +662,51 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
         R_par = jax.vmap(lambda R, k: jnp.where(_rim_side(q_lm, w_lm, k) > 0, R, R @ jnp.asarray(_FLIP, dtype)))(
             R_ell, jnp.array([0, 1, 2]))
         x_par0 = jax.vmap(lambda R: _init(half, R, SUPERPARABOLOID, (1.0, 1.0)))(R_par)
+        if config.multistart:
+            # and along each axis of a quadric fitted to the points, either way
+            Rq, tq, laq = paraboloid_starts(q_lm, w_lm)
+            xq = jnp.zeros((Rq.shape[0], _NPAR), dtype).at[:, _LOGA].set(laq).at[:, _E].set(1.0).at[:, _T].set(tq)
+            R_par, x_par0 = jnp.concatenate([R_par, Rq]), jnp.concatenate([x_par0, xq])
         x_par, _ = coarse("paraboloid")(x_par0, R_par)
-        i_par = jnp.argmin(coarse_score(x_par, R_par, SUPERPARABOLOID))
-        Rp = R_par[i_par]
-        xp, _ = run(x_par[i_par], Rp, "paraboloid", m, config.n_stages, 0)
-        xp = _truncate_rim(xp, Rp, qT_lm, w_lm)
+        cs = coarse_score(x_par, R_par, SUPERPARABOLOID)
+        if config.multistart:
+            # the fine stage from the best PCA start, from the best quadric start and from the e2
+            # dual (the cross-section's other basin) of the better of them; the final scores
+            # choose (choosing by the residual lost noisy and outlier-ridden bowls, measured)
+            i_pca, i_q = jnp.argmin(cs[:3]), 3 + jnp.argmin(cs[3:])
+            i_par = jnp.where(cs[i_pca] <= cs[i_q], i_pca, i_q)
+            xd, Rd = _e2_dual(x_par[i_par], R_par[i_par])
+            xp3, Rp3 = jnp.stack([x_par[i_pca], x_par[i_q], xd]), jnp.stack([R_par[i_pca], R_par[i_q], Rd])
+            xps = jax.vmap(lambda x0, R0: _truncate_rim(run(x0, R0, "paraboloid", m, config.n_stages, 0)[0], R0,
+                                                        qT_lm, w_lm))(xp3, Rp3)
+            xp, Rp = xps[0], Rp3[0]
+            extras.append((xps[1:], Rp3[1:]))
+        else:  # (not a vmap of one: the defaults' fits stay bitwise what they were)
+            i_par = jnp.argmin(cs)
+            Rp = R_par[i_par]
+            xp, _ = run(x_par[i_par], Rp, "paraboloid", m, config.n_stages, 0)
+            xp = _truncate_rim(xp, Rp, qT_lm, w_lm)
 
-    xs = jnp.stack([xe, xt, xb, xp])
-    Rs = jnp.stack([Re, Rt, Rb, Rp])
-    kinds = jnp.array([SUPERPARABOLOID if v == "paraboloid" else SUPERELLIPSOID for v in _slot_variants(config)],
-                      jnp.int32)
+    xs = jnp.concatenate([jnp.stack([xe, xt, xb, xp])] + [x for x, _ in extras])
+    Rs = jnp.concatenate([jnp.stack([Re, Rt, Rb, Rp])] + [R for _, R in extras])
+    variants = _slot_variants(config)
+    kinds = jnp.array([SUPERPARABOLOID if v == "paraboloid" else SUPERELLIPSOID for v in variants], jnp.int32)
     sqs = jax.vmap(lambda x, R, k: _to_sq(x, R, k, V, mu, L))(xs, Rs, kinds)
-    return _Solved(sqs, jax.random.split(key, 4))
+    keys = jax.random.split(key, 4)
+    if len(variants) > 4:  # the candidates' keys leave the four sub-fits' keys as they were
+        keys = jnp.concatenate([keys, jax.random.split(jax.random.fold_in(key, 4), len(variants) - 4)])
+    return _Solved(sqs, keys)
 
 
 def _select(mask: jax.Array, sqs: Superquadric, scores: jax.Array, inlier_scores: jax.Array,
             config: FitConfig) -> FitResult:
     """Phase 4 of :func:`fit_points`: choose the sub-fit from the scores of phase 3 (:func:`_score`)."""
+    cands = _candidates(config)
+    if cands:  # multistart's candidates: the best of a sub-fit's slots is that sub-fit
+        slot_of = (0, 1, 2, 3) + cands
+        slots = [np.array([i for i, s in enumerate(slot_of) if s == j]) for j in range(4)]
+        pick = jnp.stack([jnp.asarray(i)[jnp.argmin(inlier_scores[i])] for i in slots])
+        sqs, scores, inlier_scores = jax.tree.map(lambda v: v[pick], sqs), scores[pick], inlier_scores[pick]
     use = {name: name in config.subfits for name in SUBFITS}
     # choose by the score on the filtered points (robust to isolated outliers), report the paper's
     allowed = jnp.array([use[name] for name in SUBFITS])
@@ -701,7 +759,7 @@ def _score(points: jax.Array, mask: jax.Array, inl: jax.Array, samples: _Samples
            config: FitConfig) -> tuple[jax.Array, jax.Array]:
     """Phase 3b of :func:`fit_points`: the paper's ``D(P,S) + D(S,P)`` of each sub-fit, with
     ``S`` its sample of phase 3a (as large as the cloud's size limit), on all valid points and
-    on the inliers: ``(4,)`` each. One sub-fit after the other (an ``(N, N)`` distance matrix
+    on the inliers: ``(S,)`` each (the solver's slots). One sub-fit after the other (an ``(N, N)`` distance matrix
     each; batched, such tensors are several times slower on CPU)."""
     mask = mask.astype(points.dtype)
     points_select = config.select == "points"

@@ -224,6 +224,47 @@ def test_partial_view_preset_recovers_whole_shapes_from_one_side():
                                np.asarray(fits.fit_score))
 
 
+def test_quadric_starts_find_the_axis_and_apex_of_a_partial_bowl():
+    """An elliptic paraboloid is a quadric, so the algebraic fit behind PARTIAL_VIEW's extra
+    superparaboloid starts is exact on it: from one side of a turned bowl (its PCA axes
+    unrelated to the bowl's), one of the six starts opens along the true axis from the true
+    apex, with the points' height above it."""
+    from ptool_jax._quadric import paraboloid_starts
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(5)
+    for trial in range(3):
+        r, t = np.sqrt(rng.uniform(0, 1, 3000)), rng.uniform(0, 2 * np.pi, 3000)
+        a = rng.uniform(0.3, 0.8, 2)
+        local = np.c_[a[0] * r * np.cos(t), a[1] * r * np.sin(t), 0.9 * r * r]  # z = 0.9 ((x/a1)^2 + (y/a2)^2)
+        R = Rotation.random(random_state=rng).as_matrix()
+        apex = rng.uniform(-0.3, 0.3, 3)
+        cloud = local @ R.T + apex
+        view = _partial(cloud, rng)
+        R0, t0, la = map(np.asarray, paraboloid_starts(jnp.asarray(view), jnp.ones(len(view))))
+        assert R0.shape == (6, 3, 3) and t0.shape == (6, 3) and la.shape == (6, 3)
+        np.testing.assert_allclose(np.linalg.det(R0), 1.0, atol=1e-9)
+        best = int(np.argmax(R0[:, :, 2] @ R[:, 2]))
+        assert R0[best, :, 2] @ R[:, 2] > 0.9999, trial
+        np.testing.assert_allclose(t0[best], apex, atol=1e-6)
+        height = np.max((view - apex) @ R[:, 2])
+        assert np.exp(la[best, 2]) == pytest.approx(height, rel=1e-6)
+
+
+def test_partial_view_multistart_recovers_bowls_and_tapered_shapes_from_one_side():
+    """FitConfig.multistart (on in PARTIAL_VIEW): the superparaboloid also starts along a quadric
+    fit's axes and from its e2 dual, the tapered sub-fit from every coarse start's axes. On
+    60% views the PCA starts alone end in local minima (benchmarks/fit_accuracy.py, 50 each:
+    paraboloid 0.54 -> 0.92, tapered 0.74 -> 0.88). On these 12 + 12 views: 9 and 9 recovered,
+    5 and 7 without multistart (measured)."""
+    rng = np.random.default_rng(23)
+    for kind in ("paraboloid", "tapered"):
+        sqs = [random_sq(rng, kind) for _ in range(12)]
+        clouds = [_partial(c, rng) for c in _clouds(sqs)]
+        err = _errors(sqs, pt.fit_superquadrics(clouds, 0, pt.PARTIAL_VIEW))
+        assert np.sum(err < 0.02) >= 8, (kind, np.sort(err))
+
+
 @pytest.mark.parametrize("field,value", [("cost", "Solina"), ("extent", "box"), ("select", "one-sided"),
                                          ("subfits", ("tapered",)), ("subfits", ("plain", "cone"))])
 def test_bad_fit_config_is_a_clear_error(field, value):
