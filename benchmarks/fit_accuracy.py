@@ -170,27 +170,26 @@ def build_sets(sets, n: int, n_plain: int | None, seed: int) -> tuple[dict, dict
 AS_GOOD_AS_TRUTH = 1.2
 
 
-def view_distance(sq: pt.Superquadric, cloud: np.ndarray, variant: str) -> float:
-    """D(P,S) of the view ``cloud`` ``(N, 3)`` to ``sq``'s surface: each point's distance to the
-    tangent plane of its nearest surface sample (the ``PARTIAL_VIEW`` selection score), metres."""
+def view_distance(sq: pt.Superquadric, cloud: np.ndarray) -> float:
+    """D(P,S) of the view ``cloud`` ``(N, 3)`` to ``sq``'s surface (any kind and deformation):
+    each point's distance to the tangent plane of its nearest surface sample (the
+    ``PARTIAL_VIEW`` selection score), metres."""
     from ptool_jax import _fit
     from ptool_jax._sampling import _sample_points_normals
 
     n = _fit.FitConfig().n_points
-    S, N, area = _sample_points_normals(sq, jax.random.key(1), n, _fit.SCORE_GRID, variant)
+    S, N, area = _sample_points_normals(sq, jax.random.key(1), n, _fit.SCORE_GRID, None)
     P = np.asarray(cloud)
     m = np.ones(len(P))
     return float(_fit._scores(P, m, m, S, "points", N, np.sqrt(float(area) / n))[1])
 
 
-def as_good_as_truth(gt: pt.Superquadric, fit: pt.Superquadric, cloud: np.ndarray, fit_variant: str) -> bool:
+def as_good_as_truth(gt: pt.Superquadric, fit: pt.Superquadric, cloud: np.ndarray) -> bool:
     """Whether ``fit`` explains the view ``cloud`` as well as the true shape ``gt`` does
     (:data:`AS_GOOD_AS_TRUTH`): then no fitter that sees only the points can prefer the truth
     (the 60% of a long rod's points nearest a random point are a piece of its middle, which a
     shorter rod with flat ends fits as exactly as the true one)."""
-    gt_variant = "paraboloid" if int(gt.kind) == pt.SUPERPARABOLOID else (
-        "bent" if float(gt.bend) != 0.0 else "tapered" if np.any(np.asarray(gt.taper) != 0) else "plain")
-    return view_distance(fit, cloud, fit_variant) <= AS_GOOD_AS_TRUTH * view_distance(gt, cloud, gt_variant)
+    return view_distance(fit, cloud) <= AS_GOOD_AS_TRUTH * view_distance(gt, cloud)
 
 
 def ratio(gt: pt.Superquadric, fit: pt.Superquadric) -> float:
@@ -244,8 +243,7 @@ def run_ptool(name, cfg, sets, per_cloud, seed) -> tuple[dict, dict]:
             if c == "b_partial":
                 fails = [i for i in range(len(cl)) if not r[i] < SUCCESS]
                 st["failures_as_good_as_truth"] = sum(
-                    as_good_as_truth(gts[i], jax.tree.map(lambda v, i=i: v[i], res.sq), cl[i], pt.SUBFITS[int(sub[i])])
-                    for i in fails)
+                    as_good_as_truth(gts[i], jax.tree.map(lambda v, i=i: v[i], res.sq), cl[i]) for i in fails)
             if per_cloud:
                 st["ratios"] = [round(x, 6) for x in r]
             res_out[s][c] = st

@@ -642,11 +642,11 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
     if use["tapered"]:
         # tapering runs along z: try each axis of the plain fit as the tapering axis
         # (one stage from each, then the best one continues)
-        xb_, Rb_ = xe[None], Re[None]  # the fits whose axes are tried
+        x_ax, R_ax = xe[None], Re[None]  # the fits whose axes are tried
         if config.multistart:
-            xb_, Rb_ = (xes, R2) if config.similarity else (xb_, Rb_)
-            xb_, Rb_ = jnp.concatenate([xb_, x_ell]), jnp.concatenate([Rb_, R_ell])
-        xs0, Rs0 = jax.vmap(lambda x, R: jax.vmap(lambda k: _axis_on_z(x, R, k))(jnp.arange(3)))(xb_, Rb_)
+            x_ax, R_ax = (xes, R2) if config.similarity else (x_ax, R_ax)
+            x_ax, R_ax = jnp.concatenate([x_ax, x_ell]), jnp.concatenate([R_ax, R_ell])
+        xs0, Rs0 = jax.vmap(lambda x, R: jax.vmap(lambda k: _axis_on_z(x, R, k))(jnp.arange(3)))(x_ax, R_ax)
         xs0, Rs0 = xs0.reshape(-1, _NPAR), Rs0.reshape(-1, 3, 3)
         xts, cts = jax.vmap(lambda x0, R0: run(x0, R0, "tapered", m, 1, 0))(xs0, Rs0)
         xt, Rt = xts[jnp.argmin(cts)], Rs0[jnp.argmin(cts)]

@@ -71,9 +71,9 @@ def paraboloid_starts(q: jax.Array, w: jax.Array) -> tuple[jax.Array, jax.Array,
     """
     A, b, c = _quadric(q, w)
     lam, E = jnp.linalg.eigh(A)
-    u, valid = q @ E, (w > 0)[:, None]
+    u, bb, valid = q @ E, E.T @ b, (w > 0)[:, None]
     out = []
-    for k, order in enumerate(([1, 2, 0], [2, 0, 1], [0, 1, 2])):  # axis k last, cyclic (right-handed)
+    for order in ([1, 2, 0], [2, 0, 1], [0, 1, 2]):  # each eigenvector last in turn, cyclically
         o = jnp.array(order)
-        out.append(_axis_starts(u[:, o], valid, lam[o], E[:, o], (E.T @ b)[o], c))
+        out.append(_axis_starts(u[:, o], valid, lam[o], E[:, o], bb[o], c))
     return jax.tree.map(lambda *v: jnp.concatenate(v), *out)
