@@ -17,7 +17,7 @@ Per cloud (METHOD.md 2):
    own frame (the paper's bounding-box bounds); the tapered sub-fit starts from the
    plain fit with each of its axes as the tapering axis, the bent one from a
    least-squares estimate of the data's bending (``FitConfig.multistart``, for partial
-   views, adds tapered starts and superparaboloid starts from a quadric fit);
+   views, adds tapered and bent starts and superparaboloid starts from a quadric fit);
 4. the paper's score ``D(P,S) + D(S,P)`` (mean nearest-neighbour distances between the
    cloud and a surface sample of the same size, metres) of each sub-fit; the lowest
    (on the non-outlier points; the simpler sub-fit on near ties) is chosen and its
@@ -98,7 +98,8 @@ class FitConfig(NamedTuple):
       (default, the paper's) ``D(P,S) + D(S,P)``, or ``"points"``: ``D(P,S)`` alone, which
       does not penalise surface where the cloud has no points (a partial view's hidden
       side); among the sub-fits it is measured to the tangent planes of the samples
-      (:func:`_to_sample_planes`), as the nearest-sample distance's floor hid the exact fit.
+      (:func:`_to_sample_planes`), as the nearest-sample distance's floor hid the exact fit,
+      and each point's distance is capped (:data:`SELECT_TRUNCATION`) against outliers.
       The reported ``fit_score`` is ``D(P,S) + D(S,P)`` either way.
     subfits: which of :data:`SUBFITS` to run and choose from (the others are skipped
       and reported with score inf); the plain fit always runs, as the others start from it.
@@ -107,14 +108,16 @@ class FitConfig(NamedTuple):
       turned 45 degrees about z; EMS's similarity candidates, Liu et al. 2022) and keeps the
       one with the lower mean squared residual. Twice the plain fine stage's work; on in
       :data:`PARTIAL_VIEW`, off by default (projection's fits are unchanged).
-    multistart: more starts for the tapered and superparaboloid sub-fits, against the local
-      minima of partial views: the tapered sub-fit also tries each axis of the coarse stage's
+    multistart: more starts for the deformed sub-fits, against the local minima of partial
+      views: the tapered sub-fit also tries each axis of the coarse stage's
       three starts (and of the similarity start's plain fit) as its tapering axis (15 starts
-      of one LM stage instead of 3); the superparaboloid also starts from the axes of an
+      of one LM stage instead of 3); the bent one runs from four starts (:func:`_bend_starts`);
+      the superparaboloid also starts from the axes of an
       algebraic quadric fit (:func:`._quadric.paraboloid_starts`) and runs its fine stage from
       the best PCA start, the best quadric start and the e2 dual of the better one, all three
       scored like sub-fits (:func:`_candidates`). On in :data:`PARTIAL_VIEW` (its partial views:
-      tapered 0.74 -> 0.88, superparaboloid 0.54 -> 0.92; 1.7x its fit time), off by default.
+      tapered 0.74 -> 0.88, superparaboloid 0.54 -> 0.92; 1.7x its fit time; the bent starts
+      0.74 -> 0.96 on bent ones, at a cost within the machine's noise), off by default.
     dtype: solver precision of the host wrappers. float32 measured as accurate as
       float64 on the synthetic benchmark (clouds are centred and scaled to unit size
       first) and 2-2.5x faster; :func:`fit_points` itself runs in its input's dtype.
@@ -150,7 +153,7 @@ class FitConfig(NamedTuple):
 
 
 #: Settings for partial views of whole shapes (one side of an object, a single depth
-#: image): scales may reach twice the data's radius, the radial distance as the cost, and
+#: image): scales may exceed the data's radius, the radial distance as the cost, and
 #: the sub-fit chosen by ``D(P,S)`` alone. On the synthetic partial views of
 #: ``benchmarks/fit_accuracy.py`` (the 60% of points nearest a random surface point)
 #: this raised the success rate from the defaults' 0.08 to 0.88 on plain shapes, 0.04 to
@@ -159,7 +162,10 @@ class FitConfig(NamedTuple):
 #: choosing the sub-fit by the distance to the samples' tangent planes (:func:`_select`)
 #: then 0.94 to 1.00 on plain, 0.68 to 0.74 on tapered and 0.40 to 0.60 on bent partial views;
 #: more starts (``multistart=True``, 2026-12-22) then 0.74 to 0.88 on tapered and 0.54 to 0.92 on
-#: superparaboloid partial views.
+#: superparaboloid partial views; scales up to :data:`RADIUS_SLACK` = 2 (not 1.2) times the
+#: radius, four bent starts and the capped selection distance (:data:`SELECT_TRUNCATION`), the
+#: same day, then 0.60 to 0.96 on bent and 0.92 to 0.98 on superparaboloid partial views and
+#: 0.72 to 0.90 on superparaboloids with 20% outliers.
 PARTIAL_VIEW = FitConfig(cost="radial", extent="radius", select="points", similarity=True, multistart=True)
 
 
@@ -282,17 +288,39 @@ def _to_sample_planes(P: jax.Array, j: jax.Array, S: jax.Array, N: jax.Array, sp
     return jnp.sqrt(dn * dn + jnp.maximum(along - PATCH_RADIUS * spacing, 0.0) ** 2)
 
 
+#: With ``select="points"``, each point's distance in the selection score is capped at this
+#: fraction of the inliers' RMS radius (:func:`_truncation`), as in MSAC: outliers that the
+#: sparse-point filter keeps (20% around the centre are dense enough) otherwise chose a
+#: closed superellipsoid grown through them over the exact superparaboloid (8 of the 12
+#: failed superparaboloids with 20% outliers in ``PARTIAL_VIEW``, 2026-12-22). 0.1 and 0.2:
+#: those 0.76 -> 0.90, every other cell of ``PARTIAL_VIEW``'s row unchanged; 0.05: 0.90, and
+#: noisy superparaboloids 0.82 -> 0.84 but noisy tapered shapes 0.96 -> 0.94.
+SELECT_TRUNCATION = 0.1
+
+
+def _truncation(P: jax.Array, inliers: jax.Array) -> jax.Array:
+    """``()`` :data:`SELECT_TRUNCATION` times the RMS distance of the inliers of ``P`` ``(N, 3)``
+    from their centroid (units of ``P``)."""
+    w = (inliers > 0).astype(P.dtype)
+    n = jnp.maximum(jnp.sum(w), 1.0)
+    c = jnp.sum(w[:, None] * P, axis=0) / n
+    return SELECT_TRUNCATION * jnp.sqrt(jnp.sum(w * jnp.sum((P - c) ** 2, axis=1)) / n)
+
+
 def _scores(P: jax.Array, mask: jax.Array, inliers: jax.Array, S: jax.Array,
             select: str = "symmetric", normals: jax.Array | None = None,
-            spacing: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
+            spacing: jax.Array | None = None, cap: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
     """:func:`symmetric_distance` on all valid points, and the selection score on the
     ``inliers`` only (``select`` of :class:`FitConfig`: ``D(P,S) + D(S,P)``, or with
-    ``"points"`` the mean of :func:`_to_sample_planes`, ``normals`` and ``spacing`` of the
-    sample ``S`` needed), from one blocked pass over the distances (:func:`nearest`)."""
+    ``"points"`` the mean of :func:`_to_sample_planes`, each capped at ``cap`` (m; None: not
+    capped), ``normals`` and ``spacing`` of the sample ``S`` needed), from one blocked pass
+    over the distances (:func:`nearest`)."""
     if select == "points":
         row, j, (col,) = nearest(P, S, [mask], argmin=True)
-        return (_symmetric_from(jnp.sqrt(row), col, mask),
-                _mean_over(_to_sample_planes(P, j, S, normals, spacing), inliers))
+        d = _to_sample_planes(P, j, S, normals, spacing)
+        if cap is not None:
+            d = jnp.minimum(d, cap)
+        return _symmetric_from(jnp.sqrt(row), col, mask), _mean_over(d, inliers)
     row, _, (col_in,) = nearest(P, S, [inliers])
     col = jnp.minimum(col_in, _to_outliers(P, mask, inliers, S))
     p_to_s = jnp.sqrt(row)
@@ -419,13 +447,21 @@ def _limit_bending(x: jax.Array) -> jax.Array:
 #: (the paper bounds them to 80-120% of the bounding box): on an open segment, such as
 #: a handle cut out of a tool, nothing else in the cost stops an axis from growing.
 EXTENT_SLACK = 1.2
+#: The factor for ``extent="radius"`` (partial views), of the largest distance from the SQ's
+#: centre plane: a 60% view of a rod's middle reaches about 0.6 of its half-length, so 1.2
+#: held a bent rod's a3 short of the truth (14 of the 20 failed bent partial views of
+#: ``benchmarks/fit_accuracy.py``, 2026-12-22). 2.0: bent partial views 0.60 -> 0.74,
+#: superparaboloid 0.92 -> 0.98, tapered 0.88 -> 0.86, the rest of ``PARTIAL_VIEW``'s row
+#: unchanged; 1.6: 0.72 / 0.96 / 0.86; 2.5 and 3.0 lost clean bent shapes (0.98, 0.94).
+RADIUS_SLACK = 2.0
 
 
 def _limit_extent(x: jax.Array, R0: jax.Array, qT: jax.Array, w: jax.Array, variant: str, mode: str) -> jax.Array:
-    """Project scales onto ``a_i <= EXTENT_SLACK * extent of the points along axis i``, in the
+    """Project scales onto ``a_i <= slack * extent of the points along axis i``, in the
     SQ's canonical frame. ``mode="span"``: the extent is half the points' span (the paper's
-    bound, right for segments and seeded clouds); ``"radius"``: the largest distance from
-    the SQ's centre plane (allows an SQ twice the data's size, as a partial view needs).
+    bound, right for segments and seeded clouds; slack :data:`EXTENT_SLACK`); ``"radius"``:
+    the largest distance from the SQ's centre plane, with slack :data:`RADIUS_SLACK` (an SQ
+    larger than the data, as a partial view needs).
     For x and y of a superparaboloid it is always the largest distance from its axis.
     ``qT`` ``(3, M)`` are the points, ``w`` ``(M,)`` their weights, ``variant`` the sub-fit
     (:data:`SUBFITS`; its own deformation is undone)."""
@@ -438,7 +474,8 @@ def _limit_extent(x: jax.Array, R0: jax.Array, qT: jax.Array, w: jax.Array, vari
         span = jnp.maximum(hi, -lo)
     else:
         span = 0.5 * (hi - lo)
-    cap = jnp.log(jnp.maximum(EXTENT_SLACK * span, 1e-6))
+    slack = RADIUS_SLACK if mode == "radius" else EXTENT_SLACK
+    cap = jnp.log(jnp.maximum(slack * span, 1e-6))
     la = jnp.minimum(x[_LOGA], cap)
     if paraboloid:  # a3 is set from the data by _truncate_rim
         la = la.at[2].set(x[_LOGA][2])
@@ -504,6 +541,25 @@ def _e2_dual(x: jax.Array, R0: jax.Array) -> tuple[jax.Array, jax.Array]:
     la = jnp.log(0.5 * (a[0] + a[1]) * s)
     x = x.at[_LOGA].set(x[_LOGA].at[0].set(la).at[1].set(la)).at[_E].set(e.at[1].set(2.0 - e[1])).at[_W].set(0.0)
     return x, R @ rot_z(jnp.asarray(np.pi / 4, x.dtype))
+
+
+def _bend_starts(x: jax.Array, R0: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """``(4, 14)``, ``(4, 3, 3)``: a bent start (:func:`_bend_init`) and three alternatives in
+    the basins LM cannot reach from it (``FitConfig.multistart``): turned 90 degrees about z
+    (bending along the other cross-section axis; ``a1, a2`` swapped), its :func:`_e2_dual`, and
+    the cross-section's other basin in place (``e2 -> 2 - e2``, ``a1 = a2`` their geometric mean;
+    the bending plane kept). On the 50 bent partial views of ``benchmarks/fit_accuracy.py``
+    (2026-12-22) the fit from the plain fit's own bending had the cross-section's axes swapped
+    on 5 of the 13 failures and the other basin of ``e2`` on 3: with the turned start alone
+    0.74 -> 0.88, with the e2 dual as well 0.94, all four 0.96 (the other two are views of a
+    rod's middle that a shorter rod fits as exactly)."""
+    turned = x.at[_LOGA].set(x[_LOGA][jnp.array([1, 0, 2])])
+    la = jnp.mean(x[_LOGA][:2])
+    flipped = x.at[_E].set(x[_E].at[1].set(2.0 - x[_E][1])).at[_LOGA].set(x[_LOGA].at[0:2].set(la))
+    xd, Rd = _e2_dual(x, R0)
+    xs = jnp.stack([x, turned, xd, flipped])
+    Rs = jnp.stack([R0, R0 @ rot_z(jnp.asarray(np.pi / 2, x.dtype)), Rd, R0])
+    return xs, Rs
 
 
 def _axis_on_z(x: jax.Array, R0: jax.Array, k: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -655,7 +711,12 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
     extras = []  # (x (k, 14), R (k, 3, 3)) of the candidates, in the order of _candidates
     if use["bent"]:
         xb0, Rb = _bend_init(xl, Rl, q_lm, w_lm)
-        xb, _ = run(xb0, Rb, "bent", m, rs, 0)
+        if config.multistart:  # four starts; the lowest trimmed residual cost wins
+            xbs0, Rbs = _bend_starts(xb0, Rb)
+            xbs, cbs = jax.vmap(lambda x0, R0: run(x0, R0, "bent", m, rs, 0))(xbs0, Rbs)
+            xb, Rb = xbs[jnp.argmin(cbs)], Rbs[jnp.argmin(cbs)]
+        else:
+            xb, _ = run(xb0, Rb, "bent", m, rs, 0)
     xp, Rp = xe, Re
     if use["paraboloid"]:
         # one start per axis, opening towards the side where the cloud is wider (the rim)
@@ -763,9 +824,10 @@ def _score(points: jax.Array, mask: jax.Array, inl: jax.Array, samples: _Samples
     each; batched, such tensors are several times slower on CPU)."""
     mask = mask.astype(points.dtype)
     points_select = config.select == "points"
+    cap = _truncation(points, inl) if points_select else None
     out = [_scores(points, mask, inl, samples.points[j], config.select,
-                   samples.normals[j] if points_select else None, samples.spacing[j] if points_select else None)
-           for j in range(samples.points.shape[0])]
+                   samples.normals[j] if points_select else None, samples.spacing[j] if points_select else None,
+                   cap) for j in range(samples.points.shape[0])]
     return jnp.stack([o[0] for o in out]), jnp.stack([o[1] for o in out])
 
 

@@ -251,18 +251,63 @@ def test_quadric_starts_find_the_axis_and_apex_of_a_partial_bowl():
         assert np.exp(la[best, 2]) == pytest.approx(height, rel=1e-6)
 
 
-def test_partial_view_multistart_recovers_bowls_and_tapered_shapes_from_one_side():
+def test_partial_view_multistart_recovers_bowls_tapered_and_bent_shapes_from_one_side():
     """FitConfig.multistart (on in PARTIAL_VIEW): the superparaboloid also starts along a quadric
-    fit's axes and from its e2 dual, the tapered sub-fit from every coarse start's axes. On
-    60% views the PCA starts alone end in local minima (benchmarks/fit_accuracy.py, 50 each:
-    paraboloid 0.54 -> 0.92, tapered 0.74 -> 0.88). On these 12 + 12 views: 9 and 9 recovered,
-    5 and 7 without multistart (measured)."""
+    fit's axes and from its e2 dual, the tapered sub-fit from every coarse start's axes, the
+    bent one from four starts. On 60% views the PCA starts alone end in local minima
+    (benchmarks/fit_accuracy.py, 50 each: paraboloid 0.54 -> 0.92, tapered 0.74 -> 0.88, bent
+    0.74 -> 0.96 with RADIUS_SLACK 2). On these 12 + 12 + 12 views 10, 11 and 11 are recovered;
+    5, 9 and 10 without multistart; 9, 9 and 6 before the bent starts, RADIUS_SLACK = 2 and the
+    selection's cap (measured)."""
     rng = np.random.default_rng(23)
-    for kind in ("paraboloid", "tapered"):
+    for kind, least in (("paraboloid", 9), ("tapered", 10), ("bent", 10)):
         sqs = [random_sq(rng, kind) for _ in range(12)]
         clouds = [_partial(c, rng) for c in _clouds(sqs)]
         err = _errors(sqs, pt.fit_superquadrics(clouds, 0, pt.PARTIAL_VIEW))
-        assert np.sum(err < 0.02) >= 8, (kind, np.sort(err))
+        assert np.sum(err < 0.02) >= least, (kind, np.sort(err))
+
+
+def test_partial_view_chooses_bowls_over_shapes_grown_through_outliers():
+    """PARTIAL_VIEW chooses by D(P,S) alone, and 20% outliers around a bowl's centre are dense
+    enough to pass the sparse-point filter: a closed superellipsoid grown through them came
+    nearer to them than the exact superparaboloid. Each point's distance is now capped at
+    SELECT_TRUNCATION of the cloud's RMS radius (benchmarks/fit_accuracy.py: 0.72 -> 0.90). On
+    these 12 clouds all 12 are recovered, 10 by the code before the cap (and before
+    RADIUS_SLACK = 2 and the bent starts; measured; seeds 23 and 7: 12 and 12 against 11 and 11)."""
+    rng = np.random.default_rng(5)
+    sqs = [random_sq(rng, "paraboloid") for _ in range(12)]
+    clouds = []
+    for c, sq in zip(_clouds(sqs), sqs):
+        out = rng.normal(0.0, float(np.max(sq.scale)), (len(c) // 4, 3)) + np.asarray(sq.centre)
+        clouds.append(np.concatenate([c, out])[rng.permutation(len(c) + len(out))])
+    err = _errors(sqs, pt.fit_superquadrics(clouds, 0, pt.PARTIAL_VIEW))
+    assert np.sum(err < 0.02) >= 11, np.sort(err)
+
+
+def test_bend_starts_turn_the_bending_plane_and_keep_it_for_the_cross_section_flip():
+    """The four bent starts of FitConfig.multistart: the first is the start itself; turned 90
+    degrees about z with a1, a2 swapped, an unbent SQ is the same surface and a bent one bends
+    along its former y axis; the flip in place keeps the frame and the bending with e2 -> 2 - e2."""
+    from ptool_jax._fit import _bend_starts, _to_sq
+
+    eye, zero, one = jnp.eye(3), jnp.zeros(3), jnp.asarray(1.0)
+    x = jnp.zeros(14).at[0:3].set(jnp.log(jnp.array([0.2, 0.4, 1.0]))).at[3:5].set(jnp.array([0.8, 0.4]))
+
+    def surface(x, R):
+        return np.asarray(pt.sample_surface(_to_sq(x, R, 0, eye, zero, one), jax.random.key(0), 2000).points)
+
+    xs, Rs = _bend_starts(x, eye)
+    np.testing.assert_array_equal(np.asarray(xs[0]), np.asarray(x))
+    sq, turned = _to_sq(x, eye, 0, eye, zero, one), _to_sq(xs[1], Rs[1], 0, eye, zero, one)
+    assert surface_chamfer(sq, turned) < 5e-4
+    np.testing.assert_array_equal(np.asarray(Rs[3]), np.eye(3))
+    assert float(xs[3][4]) == pytest.approx(1.6) and float(xs[3][0]) == pytest.approx(float(xs[3][1]))
+    xb = x.at[13].set(0.8)
+    xs, Rs = _bend_starts(xb, eye)
+    for k, lateral in ((0, 0), (1, 1), (3, 0)):  # the bent axis's sag is along x, y, x
+        p = surface(xs[k], Rs[k])
+        sag = np.abs(np.mean(p[:, :2], axis=0))
+        assert sag[lateral] > 0.05 > 0.01 > sag[1 - lateral], (k, sag)
 
 
 @pytest.mark.parametrize("field,value", [("cost", "Solina"), ("extent", "box"), ("select", "one-sided"),
