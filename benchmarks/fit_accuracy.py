@@ -173,7 +173,7 @@ AS_GOOD_AS_TRUTH = 1.2
 def view_distance(sq: pt.Superquadric, cloud: np.ndarray) -> float:
     """D(P,S) of the view ``cloud`` ``(N, 3)`` to ``sq``'s surface (any kind and deformation):
     each point's distance to the tangent plane of its nearest surface sample (the
-    ``PARTIAL_VIEW`` selection score), metres."""
+    ``PARTIAL_VIEW`` selection score without its cap, ``_fit.SELECT_TRUNCATION``), metres."""
     from ptool_jax import _fit
     from ptool_jax._sampling import _sample_points_normals
 

@@ -705,7 +705,8 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
         xs0, Rs0 = jax.vmap(lambda x, R: jax.vmap(lambda k: _axis_on_z(x, R, k))(jnp.arange(3)))(x_ax, R_ax)
         xs0, Rs0 = xs0.reshape(-1, _NPAR), Rs0.reshape(-1, 3, 3)
         xts, cts = jax.vmap(lambda x0, R0: run(x0, R0, "tapered", m, 1, 0))(xs0, Rs0)
-        xt, Rt = xts[jnp.argmin(cts)], Rs0[jnp.argmin(cts)]
+        it = jnp.argmin(cts)
+        xt, Rt = xts[it], Rs0[it]
         if rs > 1:
             xt, _ = run(xt, Rt, "tapered", m, rs - 1, 0)
     extras = []  # (x (k, 14), R (k, 3, 3)) of the candidates, in the order of _candidates
@@ -714,7 +715,8 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
         if config.multistart:  # four starts; the lowest trimmed residual cost wins
             xbs0, Rbs = _bend_starts(xb0, Rb)
             xbs, cbs = jax.vmap(lambda x0, R0: run(x0, R0, "bent", m, rs, 0))(xbs0, Rbs)
-            xb, Rb = xbs[jnp.argmin(cbs)], Rbs[jnp.argmin(cbs)]
+            ib = jnp.argmin(cbs)
+            xb, Rb = xbs[ib], Rbs[ib]
         else:
             xb, _ = run(xb0, Rb, "bent", m, rs, 0)
     xp, Rp = xe, Re
