@@ -40,7 +40,7 @@ from ._aot import exported
 from ._lm import lm_minimise
 from ._nearest import FAR_POINT, nearest
 from ._order import masked_quantile, smallest, valid_first, weighted_median
-from ._quadric import paraboloid_starts
+from ._quadric import box_starts, paraboloid_starts
 from ._residuals import (_B, _E, _K, _LOGA, _T, _W, ellipsoid_jacobian, ellipsoid_residuals, local_points,
                          paraboloid_jacobian, paraboloid_local, paraboloid_residuals, undeform)
 from ._rotation import matrix_to_euler_zyz, rot_z, rotvec_to_matrix
@@ -110,14 +110,16 @@ class FitConfig(NamedTuple):
       :data:`PARTIAL_VIEW`, off by default (projection's fits are unchanged).
     multistart: more starts for the deformed sub-fits, against the local minima of partial
       views: the tapered sub-fit also tries each axis of the coarse stage's
-      three starts (and of the similarity start's plain fit) as its tapering axis (15 starts
-      of one LM stage instead of 3); the bent one runs from four starts (:func:`_bend_starts`);
+      three starts (and of the similarity start's plain fit) as its tapering axis, and three
+      boxes in a fitted quadric's eigenframe (:func:`._quadric.box_starts`) and their coarse
+      plain fits (21 starts of one LM stage instead of 3); the bent one runs from four starts (:func:`_bend_starts`);
       the superparaboloid also starts from the axes of an
       algebraic quadric fit (:func:`._quadric.paraboloid_starts`) and runs its fine stage from
       the best PCA start, the best quadric start and the e2 dual of the better one, all three
       scored like sub-fits (:func:`_candidates`). On in :data:`PARTIAL_VIEW` (its partial views:
       tapered 0.74 -> 0.88, superparaboloid 0.54 -> 0.92; 1.7x its fit time; the bent starts
-      0.74 -> 0.96 on bent ones, at a cost within the machine's noise), off by default.
+      0.74 -> 0.96 on bent ones, the box starts 0.86 -> 0.94 on tapered ones, each at a cost
+      within the machine's noise), off by default.
     dtype: solver precision of the host wrappers. float32 measured as accurate as
       float64 on the synthetic benchmark (clouds are centred and scaled to unit size
       first) and 2-2.5x faster; :func:`fit_points` itself runs in its input's dtype.
@@ -165,7 +167,8 @@ class FitConfig(NamedTuple):
 #: superparaboloid partial views; scales up to :data:`RADIUS_SLACK` = 2 (not 1.2) times the
 #: radius, four bent starts and the capped selection distance (:data:`SELECT_TRUNCATION`), the
 #: same day, then 0.60 to 0.96 on bent and 0.92 to 0.98 on superparaboloid partial views and
-#: 0.72 to 0.90 on superparaboloids with 20% outliers.
+#: 0.72 to 0.90 on superparaboloids with 20% outliers; the tapered sub-fit's box starts in a
+#: quadric's eigenframe (2026-12-23) then 0.86 to 0.94 on tapered partial views.
 PARTIAL_VIEW = FitConfig(cost="radial", extent="radius", select="points", similarity=True, multistart=True)
 
 
@@ -570,6 +573,13 @@ def _axis_on_z(x: jax.Array, R0: jax.Array, k: jax.Array) -> tuple[jax.Array, ja
     return x.at[_LOGA].set(x[_LOGA][order]).at[_W].set(0.0), R @ perms[k]
 
 
+def _start_vectors(t: jax.Array, log_a: jax.Array) -> jax.Array:
+    """``(k, 14)`` solver starts at centres ``t`` ``(k, 3)`` with log scales ``log_a`` ``(k, 3)``,
+    ``e1 = e2 = 1`` and nothing else (no rotation after the start frame, no deformation)."""
+    x = jnp.zeros((t.shape[0], _NPAR), t.dtype)
+    return x.at[:, _LOGA].set(log_a).at[:, _E].set(1.0).at[:, _T].set(t)
+
+
 def _init(half, R0, kind, e_init):
     """Initial parameters for an axis assignment ``R0``: box-sized, centred, a 'shape' start."""
     ext = jnp.abs(R0.T) @ half  # half-extents along local x, y, z
@@ -704,6 +714,16 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
             x_ax, R_ax = jnp.concatenate([x_ax, x_ell]), jnp.concatenate([R_ax, R_ell])
         xs0, Rs0 = jax.vmap(lambda x, R: jax.vmap(lambda k: _axis_on_z(x, R, k))(jnp.arange(3)))(x_ax, R_ax)
         xs0, Rs0 = xs0.reshape(-1, _NPAR), Rs0.reshape(-1, 3, 3)
+        if config.multistart:
+            # and boxes in the eigenframe of a quadric fitted to the points, which follows a
+            # partial view's shape more closely than its PCA frame (:func:`box_starts`), and
+            # their coarse plain fits, each with its own axis on z (the plain fits' other axes
+            # and a longer screening of the starts gained nothing, measured)
+            Rq, tq, laq = box_starts(q_lm, w_lm)
+            x_box0 = _start_vectors(tq, laq)
+            x_box, _ = coarse("plain")(x_box0, Rq)
+            xz, Rz = jax.vmap(lambda x, R: _axis_on_z(x, R, 2))(x_box, Rq)
+            xs0, Rs0 = jnp.concatenate([xs0, xz, x_box0]), jnp.concatenate([Rs0, Rz, Rq])
         xts, cts = jax.vmap(lambda x0, R0: run(x0, R0, "tapered", m, 1, 0))(xs0, Rs0)
         it = jnp.argmin(cts)
         xt, Rt = xts[it], Rs0[it]
@@ -727,9 +747,8 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
         x_par0 = jax.vmap(lambda R: _init(half, R, SUPERPARABOLOID, (1.0, 1.0)))(R_par)
         if config.multistart:
             # and along each axis of a quadric fitted to the points, either way
-            Rq, tq, laq = paraboloid_starts(q_lm, w_lm)
-            xq = jnp.zeros((Rq.shape[0], _NPAR), dtype).at[:, _LOGA].set(laq).at[:, _E].set(1.0).at[:, _T].set(tq)
-            R_par, x_par0 = jnp.concatenate([R_par, Rq]), jnp.concatenate([x_par0, xq])
+            Rpq, tpq, lapq = paraboloid_starts(q_lm, w_lm)
+            R_par, x_par0 = jnp.concatenate([R_par, Rpq]), jnp.concatenate([x_par0, _start_vectors(tpq, lapq)])
         x_par, _ = coarse("paraboloid")(x_par0, R_par)
         cs = coarse_score(x_par, R_par, SUPERPARABOLOID)
         if config.multistart:

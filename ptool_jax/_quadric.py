@@ -1,4 +1,5 @@
-"""Superparaboloid starts from an algebraic quadric fit (for partial views).
+"""Starts from an algebraic quadric fit (for partial views): superparaboloids, and boxes in
+the quadric's eigenframe.
 
 The fitter's starts align an SQ's axis with an axis of the cloud's PCA frame. A partial
 view of a bowl (one side of it) has PCA axes unrelated to the bowl's, and LM from them
@@ -7,6 +8,10 @@ follows the bowl's curvature whatever part of it is seen: for an elliptic parabo
 superparaboloid with ``e1 = e2 = 1``) it is exact, and an eigenvector of its quadratic
 form is the bowl's axis (the one of least curvature for a paraboloid; for the box-like
 and pointed shapes of other exponents, one of the others may be closer, so each is tried).
+The same eigenframe often follows a partial view of a closed shape more closely than its PCA
+frame (on failed 60% views of tapered shapes of ``benchmarks/fit_accuracy.py``, the cosines of
+the true axes with the nearest eigenvectors 0.97-0.99 where the PCA axes' were 0.68-0.88), so it
+frames the tapered sub-fit's extra starts (:func:`box_starts`).
 """
 
 from __future__ import annotations
@@ -14,7 +19,10 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["paraboloid_starts"]
+__all__ = ["box_starts", "paraboloid_starts"]
+
+#: Each eigenvector of the quadric as local z in turn (cyclic: the frames stay right-handed).
+_CYCLIC = ([1, 2, 0], [2, 0, 1], [0, 1, 2])
 
 
 def _quadric(q: jax.Array, w: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
@@ -69,11 +77,43 @@ def paraboloid_starts(q: jax.Array, w: jax.Array) -> tuple[jax.Array, jax.Array,
       z the opening direction), apex positions and log scales (the points' lateral
       half-extents about the axis and their height above the apex).
     """
-    A, b, c = _quadric(q, w)
-    lam, E = jnp.linalg.eigh(A)
+    A, b, c, lam, E = _eigenframe(q, w)
     u, bb, valid = q @ E, E.T @ b, (w > 0)[:, None]
     out = []
-    for order in ([1, 2, 0], [2, 0, 1], [0, 1, 2]):  # each eigenvector last in turn, cyclically
+    for order in _CYCLIC:
         o = jnp.array(order)
         out.append(_axis_starts(u[:, o], valid, lam[o], E[:, o], bb[o], c))
     return jax.tree.map(lambda *v: jnp.concatenate(v), *out)
+
+
+def box_starts(q: jax.Array, w: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Three boxes in the fitted quadric's eigenframe, each eigenvector as local z in turn:
+    the points' bounding box in that frame (centre and half-extents, at least 0.02).
+
+    Args:
+      q: ``(M, 3)`` points in the fitter's normalised frame (about unit size).
+      w: ``(M,)`` weights; points with ``w > 0`` count.
+    Returns:
+      ``(R0 (3, 3, 3), t (3, 3), log_a (3, 3))``: start frames (columns: local x, y, z;
+      right-handed), box centres and log half-extents along local x, y, z.
+    """
+    _, _, _, _, E = _eigenframe(q, w)
+    E = E.at[:, 2].multiply(jnp.sign(jnp.linalg.det(E)))
+    valid = (w > 0)[:, None]
+
+    def start(o):
+        R0 = E[:, o]
+        u = q @ R0
+        lo = jnp.min(jnp.where(valid, u, jnp.inf), axis=0)
+        hi = jnp.max(jnp.where(valid, u, -jnp.inf), axis=0)
+        return R0, R0 @ (0.5 * (hi + lo)), jnp.log(jnp.maximum(0.5 * (hi - lo), 0.02))
+
+    return jax.vmap(start)(jnp.array(_CYCLIC))
+
+
+def _eigenframe(q: jax.Array, w: jax.Array):
+    """The quadric of :func:`_quadric` and the eigen-decomposition of its quadratic form:
+    ``(A, b, c, eigenvalues (3,) ascending, eigenvectors (3, 3) as columns)``."""
+    A, b, c = _quadric(q, w)
+    lam, E = jnp.linalg.eigh(A)
+    return A, b, c, lam, E

@@ -251,6 +251,48 @@ def test_quadric_starts_find_the_axis_and_apex_of_a_partial_bowl():
         assert np.exp(la[best, 2]) == pytest.approx(height, rel=1e-6)
 
 
+def test_box_starts_take_an_ellipsoid_axes_from_any_view_of_it():
+    """An ellipsoid is a quadric, so the eigenframe of the algebraic fit behind the tapered
+    sub-fit's box starts is its own frame whatever part of it is seen; each of the three starts
+    puts another axis on local z (right-handed), and on the whole ellipsoid the boxes are its
+    centre and half-axes."""
+    from ptool_jax._quadric import box_starts
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(8)
+    for trial in range(3):
+        a = np.sort(rng.uniform(0.2, 0.9, 3))
+        d = rng.normal(size=(4000, 3))
+        local = a * d / np.linalg.norm(d, axis=1, keepdims=True)
+        R = Rotation.random(random_state=rng).as_matrix()
+        centre = rng.uniform(-0.2, 0.2, 3)
+        cloud = local @ R.T + centre
+        for whole, view in ((True, cloud), (False, _partial(cloud, rng))):
+            R0, t0, la = map(np.asarray, box_starts(jnp.asarray(view), jnp.ones(len(view))))
+            assert R0.shape == (3, 3, 3) and t0.shape == (3, 3) and la.shape == (3, 3)
+            np.testing.assert_allclose(np.linalg.det(R0), 1.0, atol=1e-9)
+            on_z = np.argmax(np.abs(R0[:, :, 2] @ R), axis=1)  # the true axis each start puts on z
+            assert sorted(on_z) == [0, 1, 2], (trial, on_z)
+            np.testing.assert_allclose(np.abs(R0[:, :, 2] @ R).max(axis=1), 1.0, atol=1e-6)
+            if whole:
+                np.testing.assert_allclose(t0, np.broadcast_to(centre, (3, 3)), atol=0.01)
+                for k in range(3):
+                    np.testing.assert_allclose(np.sort(np.exp(la[k])), a, rtol=0.02)
+
+
+def test_partial_view_tapered_shapes_start_from_the_quadric_frame_too():
+    """Under FitConfig.multistart the tapered sub-fit also starts from boxes in the eigenframe
+    of a quadric fitted to the points and from their coarse plain fits: a one-sided view's PCA
+    axes can be far from a tapered shape's (benchmarks/fit_accuracy.py, 50 partial views: 0.86
+    -> 0.94; a fresh draw 0.90 -> 0.92). On these 24 views 24 are recovered, 22 by the code
+    before (measured)."""
+    rng = np.random.default_rng(37)
+    sqs = [random_sq(rng, "tapered") for _ in range(24)]
+    clouds = [_partial(c, rng) for c in _clouds(sqs)]
+    err = _errors(sqs, pt.fit_superquadrics(clouds, 0, pt.PARTIAL_VIEW))
+    assert np.sum(err < 0.02) >= 23, np.sort(err)
+
+
 def test_partial_view_multistart_recovers_bowls_tapered_and_bent_shapes_from_one_side():
     """FitConfig.multistart (on in PARTIAL_VIEW): the superparaboloid also starts along a quadric
     fit's axes and from its e2 dual, the tapered sub-fit from every coarse start's axes, the
