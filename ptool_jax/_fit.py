@@ -112,8 +112,8 @@ class FitConfig(NamedTuple):
       views: the tapered sub-fit also tries each axis of the coarse stage's
       three starts (and of the similarity start's plain fit) as its tapering axis, and three
       boxes in a fitted quadric's eigenframe (:func:`._quadric.box_starts`) and their coarse
-      plain fits (21 starts of one LM stage instead of 3); the bent one runs from four starts (:func:`_bend_starts`);
-      the superparaboloid also starts from the axes of an
+      plain fits (21 starts of one LM stage instead of 3); the bent one runs from four starts
+      (:func:`_bend_starts`); the superparaboloid also starts from the axes of an
       algebraic quadric fit (:func:`._quadric.paraboloid_starts`) and runs its fine stage from
       the best PCA start, the best quadric start and the e2 dual of the better one, all three
       scored like sub-fits (:func:`_candidates`). On in :data:`PARTIAL_VIEW` (its partial views:

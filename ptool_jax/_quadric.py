@@ -77,7 +77,7 @@ def paraboloid_starts(q: jax.Array, w: jax.Array) -> tuple[jax.Array, jax.Array,
       z the opening direction), apex positions and log scales (the points' lateral
       half-extents about the axis and their height above the apex).
     """
-    A, b, c, lam, E = _eigenframe(q, w)
+    b, c, lam, E = _eigenframe(q, w)
     u, bb, valid = q @ E, E.T @ b, (w > 0)[:, None]
     out = []
     for order in _CYCLIC:
@@ -97,7 +97,7 @@ def box_starts(q: jax.Array, w: jax.Array) -> tuple[jax.Array, jax.Array, jax.Ar
       ``(R0 (3, 3, 3), t (3, 3), log_a (3, 3))``: start frames (columns: local x, y, z;
       right-handed), box centres and log half-extents along local x, y, z.
     """
-    _, _, _, _, E = _eigenframe(q, w)
+    E = _eigenframe(q, w)[3]
     E = E.at[:, 2].multiply(jnp.sign(jnp.linalg.det(E)))
     valid = (w > 0)[:, None]
 
@@ -112,8 +112,8 @@ def box_starts(q: jax.Array, w: jax.Array) -> tuple[jax.Array, jax.Array, jax.Ar
 
 
 def _eigenframe(q: jax.Array, w: jax.Array):
-    """The quadric of :func:`_quadric` and the eigen-decomposition of its quadratic form:
-    ``(A, b, c, eigenvalues (3,) ascending, eigenvectors (3, 3) as columns)``."""
+    """The linear terms of the quadric of :func:`_quadric` and the eigen-decomposition of its
+    quadratic form: ``(b (3,), c (), eigenvalues (3,) ascending, eigenvectors (3, 3) as columns)``."""
     A, b, c = _quadric(q, w)
     lam, E = jnp.linalg.eigh(A)
-    return A, b, c, lam, E
+    return b, c, lam, E
