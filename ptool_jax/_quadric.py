@@ -37,13 +37,18 @@ def _quadric(q: jax.Array, w: jax.Array) -> tuple[jax.Array, jax.Array, jax.Arra
     return A, c[6:9], c[9]
 
 
+def _range(u: jax.Array, valid: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The least and greatest coordinates ``(3,)`` each of the valid rows of ``u`` ``(M, 3)``
+    (``valid`` ``(M, 1)``)."""
+    return jnp.min(jnp.where(valid, u, jnp.inf), axis=0), jnp.max(jnp.where(valid, u, -jnp.inf), axis=0)
+
+
 def _axis_starts(u: jax.Array, valid: jax.Array, lam: jax.Array, E: jax.Array, bb: jax.Array,
                  c: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
     """The two starts (opening along ``+E[:, 2]`` and ``-E[:, 2]``) for the quadric's
     eigen-coordinates ``u`` ``(M, 3)`` of the points, eigenvalues ``lam`` and linear terms
     ``bb`` in that frame; see :func:`paraboloid_starts`."""
-    lo = jnp.min(jnp.where(valid, u, jnp.inf), axis=0)
-    hi = jnp.max(jnp.where(valid, u, -jnp.inf), axis=0)
+    lo, hi = _range(u, valid)
     # the vertex: the lateral stationary point, then the quadric's zero along the axis
     safe = jnp.where(jnp.abs(lam[:2]) > 1e-6, lam[:2], 1e-6)
     lat = jnp.clip(-bb[:2] / (2.0 * safe), lo[:2] - 0.5, hi[:2] + 0.5)
@@ -104,8 +109,7 @@ def box_starts(q: jax.Array, w: jax.Array) -> tuple[jax.Array, jax.Array, jax.Ar
     def start(o):
         R0 = E[:, o]
         u = q @ R0
-        lo = jnp.min(jnp.where(valid, u, jnp.inf), axis=0)
-        hi = jnp.max(jnp.where(valid, u, -jnp.inf), axis=0)
+        lo, hi = _range(u, valid)
         return R0, R0 @ (0.5 * (hi + lo)), jnp.log(jnp.maximum(0.5 * (hi - lo), 0.02))
 
     return jax.vmap(start)(jnp.array(_CYCLIC))
