@@ -13,7 +13,8 @@ Per cloud (METHOD.md 2):
    on a few points; the best start of each kind by ``D(P,S) + D(S,P)``;
 3. fine stage: bounded LM with Cauchy reweighting on the Solina-Bajcsy cost
    ``sqrt(a1 a2 a3) (F^e1 - 1)`` (a Sampson distance for the superparaboloid, whose
-   ``F`` vanishes on its surface); scales are capped by the data's extent in the SQ's
+   ``F`` vanishes on its surface; ``FitConfig.cost="radial"`` takes Euclidean distances
+   instead, as :data:`PARTIAL_VIEW` does); scales are capped by the data's extent in the SQ's
    own frame (the paper's bounding-box bounds); the tapered sub-fit starts from the
    plain fit with each of its axes as the tapering axis, the bent one from a
    least-squares estimate of the data's bending (``FitConfig.multistart``, for partial
@@ -88,8 +89,13 @@ class FitConfig(NamedTuple):
     n_refine_stages: LM stages of the tapered and bent sub-fits, started from the plain
       fit (the three tapered starts are compared by a trimmed mean of squared residuals).
     robust: Cauchy reweighting against outliers.
-    cost: ``"solina"`` (the paper's Solina-Bajcsy cost, default) or ``"radial"``
-      (radial Euclidean distance) for the superellipsoid sub-fits.
+    cost: ``"solina"`` (default: the paper's Solina-Bajcsy cost for the superellipsoid
+      sub-fits, the Sampson distance for the superparaboloid) or ``"radial"`` (the radial
+      Euclidean distance, and the superparaboloid's distance to its profile in each point's
+      vertical half-plane, :func:`._residuals._profile_terms`). Under noise the Sampson
+      distance biases the superparaboloid towards a cone (e1 at its bound 2 on 6 of the 9
+      failed noisy bowls of :data:`PARTIAL_VIEW`); the profile distance does not
+      (2026-12-23: noisy bowls 0.82 -> 0.96 there).
     extent: how scales are capped by the data (see :func:`_limit_extent`): ``"span"``
       (default, the paper's bounding-box bound) or ``"radius"`` (for partial views).
       On ToolWeb segments the defaults gave the lowest fit scores; for partial views
@@ -168,7 +174,9 @@ class FitConfig(NamedTuple):
 #: radius, four bent starts and the capped selection distance (:data:`SELECT_TRUNCATION`), the
 #: same day, then 0.60 to 0.96 on bent and 0.92 to 0.98 on superparaboloid partial views and
 #: 0.72 to 0.90 on superparaboloids with 20% outliers; the tapered sub-fit's box starts in a
-#: quadric's eigenframe (2026-12-23) then 0.86 to 0.94 on tapered partial views.
+#: quadric's eigenframe (2026-12-23) then 0.86 to 0.94 on tapered partial views; the
+#: superparaboloid's profile distance (``cost="radial"``, the same day) then 0.82 to 0.96 on
+#: noisy superparaboloids, 0.90 to 0.96 with 20% outliers and 0.98 to 1.00 on partial views.
 PARTIAL_VIEW = FitConfig(cost="radial", extent="radius", select="points", similarity=True, multistart=True)
 
 
@@ -205,10 +213,11 @@ def _unpack(x: jax.Array):
 
 def _residual_functions(variant: str, cost: str):
     """``(residual_fn(x, R0, qT), jacobian_fn(x, R0, qT))`` of a sub-fit's LM (points ``qT``
-    ``(3, M)``, :mod:`._residuals`); ``cost`` applies to the superellipsoid variants."""
+    ``(3, M)``, :mod:`._residuals`; ``cost`` is :attr:`FitConfig.cost`)."""
     free = _FREE[variant]
     if variant == "paraboloid":
-        return paraboloid_residuals, partial(paraboloid_jacobian, free=free)
+        return (partial(paraboloid_residuals, cost=cost),
+                partial(paraboloid_jacobian, free=free, cost=cost))
     return (partial(ellipsoid_residuals, variant=variant, cost=cost),
             partial(ellipsoid_jacobian, free=free, variant=variant, cost=cost))
 

@@ -166,19 +166,119 @@ def ellipsoid_jacobian(x: jax.Array, R0: jax.Array, qT: jax.Array, free: np.ndar
     return _with_pose_columns(r, cols, dr_dp, d, R, dR, free)
 
 
-def paraboloid_local(p: jax.Array, x: jax.Array, rim: bool = True) -> jax.Array:
+def paraboloid_local(p: jax.Array, x: jax.Array, rim: bool = True, cost: str = "solina") -> jax.Array:
     """:func:`paraboloid_residuals` at local points ``p`` ``(3, M)``."""
     a = jnp.exp(x[_LOGA])
+    if cost == "radial":
+        return _profile_terms(p, a, x[_E])[0]
     F, grad = paraboloid_value_and_grad(p, a, x[_E])
     sampson = F / jnp.sqrt(jnp.sum(grad * grad, axis=0) + 1e-12)
     return sampson + jnp.maximum(p[2] - a[2], 0.0) if rim else sampson
 
 
-def paraboloid_residuals(x: jax.Array, R0: jax.Array, qT: jax.Array, rim: bool = True) -> jax.Array:
-    """``(M,)`` Sampson distances ``F / |grad F|`` to a superparaboloid
-    (``F = ((x/a1)^(2/e2) + (y/a2)^(2/e2))^(e2/e1) - z/a3``), plus (``rim``, static) how far
-    a point lies above its rim ``z = a3``."""
-    return paraboloid_local(local_points(x, R0, qT), x, rim)
+def paraboloid_residuals(x: jax.Array, R0: jax.Array, qT: jax.Array, rim: bool = True,
+                         cost: str = "solina") -> jax.Array:
+    """``(M,)`` residuals of a superparaboloid fit
+    (``F = ((x/a1)^(2/e2) + (y/a2)^(2/e2))^(e2/e1) - z/a3``; ``rim`` and ``cost`` static).
+
+    ``cost="solina"``: the Sampson distance ``F / |grad F|``, the algebraic residual's
+    first-order distance, plus (``rim``) how far a point lies above its rim ``z = a3``.
+    ``cost="radial"``: the Euclidean distance within the point's vertical half-plane to the
+    profile curve there (:func:`_profile_terms`; the curve ends at the rim, so ``rim`` does not
+    apply); under noise the Sampson distance biases the fit towards a cone (e1 -> 2), this one
+    does not."""
+    return paraboloid_local(local_points(x, R0, qT), x, rim, cost)
+
+
+#: The foot-point search of :func:`_profile_foot`: grid points across the bracket, then
+#: safeguarded Newton steps. With 3 and 3 the foot of a point near the surface is converged
+#: (``tests/test_residuals.py``); far from it (beyond about the bowl's depth) the search may end
+#: short of the nearest point, whose distance it then overestimates, as a robust fit's far
+#: points hardly matter. 8 grid points recovered no more of the synthetic noisy bowls and
+#: made the residual with its Jacobian about 20% slower (2026-12-23).
+FOOT_GRID = 3
+FOOT_NEWTON = 3
+
+
+def _profile_foot(r: jax.Array, z: jax.Array, R: jax.Array, a3: jax.Array, n: jax.Array) -> jax.Array:
+    """``(M,)`` the ``u`` in ``[0, 1]`` of the profile point ``(R u, a3 u^n)`` nearest to each
+    point ``(r, z)`` of its half-plane (all ``(M,)``; ``a3``, ``n`` scalars).
+
+    The profile rises monotonically, so the nearest point lies between the point's
+    horizontal projection onto it (``u = (z/a3)^(1/n)``) and its vertical one (``u = r/R``),
+    both clipped to the rim: :data:`FOOT_GRID` points across that bracket, the best of them
+    improved by :data:`FOOT_NEWTON` Newton steps kept only where they lower the distance."""
+    dt = r.dtype
+    u_vert = jnp.clip(r / R, 0.0, 1.0)
+    u_horiz = jnp.exp(jnp.log(jnp.clip(z / a3, 1e-30, 1.0)) / n)
+    lo, hi = jnp.minimum(u_vert, u_horiz), jnp.maximum(u_vert, u_horiz)
+
+    def dist2(u):
+        return (R * u - r) ** 2 + (a3 * jnp.exp(n * jnp.log(jnp.maximum(u, 1e-30))) - z) ** 2
+
+    grid = lo + (hi - lo) * jnp.linspace(0.0, 1.0, FOOT_GRID, dtype=dt)[:, None]  # (G, M)
+    d_grid = dist2(grid)
+    best = jnp.argmin(d_grid, axis=0)[None]
+    u, du = jnp.take_along_axis(grid, best, 0)[0], jnp.take_along_axis(d_grid, best, 0)[0]
+    for _ in range(FOOT_NEWTON):
+        us = jnp.maximum(u, 1e-30)
+        rise = a3 * jnp.exp(n * jnp.log(us))  # a3 u^n
+        slope = n * rise / us  # its derivative
+        h = rise - z
+        d1 = R * (R * us - r) + h * slope
+        d2 = R * R + slope * slope + h * slope * (n - 1.0) / us
+        step = jnp.clip(us - d1 / jnp.where(d2 > 0, d2, jnp.inf), lo, hi)
+        d_step = dist2(step)
+        better = d_step < du
+        u, du = jnp.where(better, step, u), jnp.where(better, d_step, du)
+    return u
+
+
+def _profile_terms(p: jax.Array, a: jax.Array, e: jax.Array):
+    """The profile distance of a superparaboloid at local points ``p`` ``(3, M)`` and its
+    partial derivatives, as :func:`_paraboloid_terms` returns them.
+
+    A point at horizontal distance ``r`` from the axis, in the direction whose cross-section
+    (the superellipse ``a1, a2, e2``) reaches radius ``R`` at the rim, sees in its vertical
+    half-plane the profile ``(R u, a3 u^(2/e1))``, ``u`` in ``[0, 1]`` (``u = 1``: the rim).
+    The residual is its distance to that curve (:func:`_profile_foot`), negative inside the
+    bowl: the Euclidean distance where the cross-section is a circle, the radial one's
+    counterpart otherwise. The foot ``u*`` minimises the distance, so the derivatives hold
+    it fixed (the envelope theorem)."""
+    e1, e2 = e[0], e[1]
+    r = jnp.sqrt(p[0] * p[0] + p[1] * p[1] + 1e-24)
+    cx, cy = p[0] / r, p[1] / r
+    tx, ty = cx / a[0], cy / a[1]
+    sx, sy = tx * tx + _EPS, ty * ty + _EPS
+    lsx, lsy = jnp.log(sx), jnp.log(sy)
+    U, V = jnp.exp(lsx / e2), jnp.exp(lsy / e2)  # |tx|^(2/e2), |ty|^(2/e2)
+    S = U + V
+    lS = jnp.log(S)
+    R = jnp.exp(-0.5 * e2 * lS)  # the rim cross-section's radius in this direction
+    n = 2.0 / e1
+    z = p[2]
+    u = jax.lax.stop_gradient(_profile_foot(r, z, R, a[2], n))
+    lu = jnp.log(jnp.maximum(u, 1e-30))
+    un = jnp.exp(n * lu)
+    A, B = R * u - r, a[2] * un - z
+    d = jnp.sqrt(A * A + B * B + 1e-30)
+    # inside the bowl (above the profile at the point's radius, F < 0): negative
+    inside = z > a[2] * jnp.exp(n * (jnp.log(r) - jnp.log(R)))
+    sgn = jnp.where(inside, -1.0, 1.0)
+    res = sgn * d
+    gA, gB = sgn * A / d, sgn * B / d
+    uR = gA * u * R  # times d log R gives the residual's change through R
+    # d log R / d cx, cy; cx = px / r, cy = py / r
+    lR_cx, lR_cy = -U * tx / (a[0] * sx * S), -V * ty / (a[1] * sy * S)
+    dcx = ((1.0 - cx * cx) / r, -cx * cy / r)  # d cx / d px, d cx / d py
+    dcy = (-cx * cy / r, (1.0 - cy * cy) / r)
+    dr_dp = [uR * (lR_cx * dcx[0] + lR_cy * dcy[0]) - gA * cx,
+             uR * (lR_cx * dcx[1] + lR_cy * dcy[1]) - gA * cy,
+             -gB]
+    dr_dx = [uR * U * tx * tx / (sx * S), uR * V * ty * ty / (sy * S), gB * a[2] * un,
+             gB * a[2] * un * lu * (-2.0 / (e1 * e1)),
+             uR * (-0.5 * lS + (U * lsx + V * lsy) / (2.0 * e2 * S))]
+    return res, dr_dp, dr_dx
 
 
 def _paraboloid_terms(p: jax.Array, a: jax.Array, e: jax.Array):
@@ -242,10 +342,12 @@ def _paraboloid_terms(p: jax.Array, a: jax.Array, e: jax.Array):
     return r, dr_dp, dr_dx
 
 
-def paraboloid_jacobian(x: jax.Array, R0: jax.Array, qT: jax.Array, free: np.ndarray) -> tuple[jax.Array, jax.Array]:
+def paraboloid_jacobian(x: jax.Array, R0: jax.Array, qT: jax.Array, free: np.ndarray,
+                        cost: str = "solina") -> tuple[jax.Array, jax.Array]:
     """:func:`paraboloid_residuals` ``r`` ``(M,)`` and its transposed Jacobian ``(F, M)`` over the ``free``
-    parameters: the local derivatives in closed form (:func:`_paraboloid_terms`), then the
-    pose's chain rule as in :func:`ellipsoid_jacobian`."""
+    parameters: the local derivatives in closed form (:func:`_paraboloid_terms` or
+    :func:`_profile_terms`), then the pose's chain rule as in :func:`ellipsoid_jacobian`."""
     p, d, R, dR = _pose(x, R0, qT)
-    r, dr_dp, dr_dx = _paraboloid_terms(p, jnp.exp(x[_LOGA]), x[_E])
+    terms = _profile_terms if cost == "radial" else _paraboloid_terms
+    r, dr_dp, dr_dx = terms(p, jnp.exp(x[_LOGA]), x[_E])
     return _with_pose_columns(r, dict(enumerate(dr_dx)), dr_dp, d, R, dR, free)

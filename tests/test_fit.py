@@ -293,6 +293,23 @@ def test_partial_view_tapered_shapes_start_from_the_quadric_frame_too():
     assert np.sum(err < 0.02) >= 23, np.sort(err)
 
 
+def test_partial_view_fits_noisy_bowls_without_the_sampson_distance_bias():
+    """Under noise the Sampson distance F / |grad F| drew superparaboloid fits towards a cone
+    (e1 at its bound 2 on 6 of the 9 failed noisy bowls of benchmarks/fit_accuracy.py);
+    PARTIAL_VIEW (cost="radial") fits each point's distance to the profile in its vertical
+    half-plane instead (benchmarks/fit_accuracy.py, 50 bowls with noise of +-5% of a1: 0.82 ->
+    0.96). On these 12 noisy bowls 12 are recovered and the fitted e1 is 0.015 too high on
+    average; with the Sampson distance 9, and 0.072 (measured)."""
+    rng = np.random.default_rng(2)
+    sqs = [random_sq(rng, "paraboloid") for _ in range(12)]
+    clouds = [c + 0.05 * float(sq.scale[0]) * rng.uniform(-1, 1, c.shape) for c, sq in zip(_clouds(sqs), sqs)]
+    fits = pt.fit_superquadrics(clouds, 0, pt.PARTIAL_VIEW)
+    err = _errors(sqs, fits)
+    assert np.sum(err < 0.02) >= 11, np.sort(err)
+    e1_bias = np.mean(np.asarray(fits.sub_sqs.shape[:, 3, 0]) - [float(sq.shape[0]) for sq in sqs])
+    assert abs(e1_bias) < 0.04, e1_bias
+
+
 def test_partial_view_multistart_recovers_bowls_tapered_and_bent_shapes_from_one_side():
     """FitConfig.multistart (on in PARTIAL_VIEW): the superparaboloid also starts along a quadric
     fit's axes and from its e2 dual, the tapered sub-fit from every coarse start's axes, the
