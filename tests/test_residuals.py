@@ -107,7 +107,7 @@ def _bowl_surface(a, e1, e2, n_u=600, n_t=720):
 @pytest.mark.parametrize("e1", [0.4, 1.0, 1.7])
 def test_profile_distance_is_the_euclidean_distance_to_a_round_bowl(e1):
     """On a bowl with a circular cross-section (a1 = a2, e2 = 1) the nearest surface point lies
-    in the point's vertical half-plane, so near the surface (noise up to a fifth of the bowl's
+    in the point's vertical half-plane, so near the surface (noise up to a quarter of the bowl's
     depth) the profile distance is the Euclidean distance to it, rim included (checked against
     a dense grid of the surface). Every foot point is a point of the surface, so on any
     cross-section and at any distance it is an upper bound of the Euclidean distance. Its
