@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +33,23 @@ _TINY = 1e-300
 def log(*a) -> None:
     """Progress/info to stderr (stdout carries only the JSON result)."""
     print(*a, file=sys.stderr, flush=True)
+
+
+@lru_cache(maxsize=None)
+def code_version(models: bool = True) -> str:
+    """What a benchmark's cached per-tool results depend on: ptool's version, the sources of its
+    four packages and (``models``) the shipped task-function models, whose thresholds set the
+    categories. A cache key with it is not reused after a code change that kept the version
+    number."""
+    import hashlib
+
+    from ptool_jax._aot import _source_digest
+
+    h = hashlib.sha256(_source_digest().encode())
+    for f in sorted((Path(__file__).resolve().parents[1] / "train" / "models").rglob("*.npz")) if models else []:
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return f"{pt.__version__}+{h.hexdigest()[:16]}"
 
 
 def ptool_workers() -> int:

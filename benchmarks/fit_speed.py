@@ -19,6 +19,12 @@ Run (from the repository root)::
 
     .venv/bin/python benchmarks/fit_speed.py --out fit_speed.json   # full
     .venv/bin/python benchmarks/fit_speed.py --quick                 # smoke test (< 1 min)
+    .venv/bin/python benchmarks/fit_speed.py --batches 200 --against paraboloid_distance=sampson
+
+``--against FIELD=VALUE`` (repeatable) also times ``FitConfig(FIELD=VALUE, ...)`` at batch
+200 (else the largest batch), calls of the two configurations alternating (``--rounds`` each), and reports
+both rates and the median per-round time ratio (the defaults over the other): on this
+machine's drifting speed, the way to see a change of a few percent.
 
 Prints one JSON object on stdout; progress goes to stderr.
 """
@@ -60,6 +66,53 @@ def make_clouds(n: int, n_points: int, seed: int) -> list[np.ndarray]:
     return out
 
 
+def _parse_fields(pairs: list[str]) -> dict:
+    """``["field=value", ...]`` -> FitConfig keyword arguments (ints, floats, booleans and
+    strings; a comma makes a tuple of strings)."""
+    fields = pt.FitConfig._fields
+    out = {}
+    for pair in pairs:
+        name, sep, value = pair.partition("=")
+        if not sep or name not in fields:
+            raise SystemExit(f"--against {pair!r}: expected FIELD=VALUE with FIELD one of {sorted(fields)}")
+        default = getattr(pt.FitConfig(), name)
+        if isinstance(default, bool):
+            out[name] = value.lower() in ("1", "true", "yes")
+        elif isinstance(default, (int, float)):
+            out[name] = type(default)(value)
+        elif isinstance(default, tuple):
+            out[name] = tuple(v for v in value.split(",") if v)
+        else:
+            out[name] = value
+    return out
+
+
+def _against(pairs: list[str], clouds: list, key, cfg, rounds: int) -> dict:
+    """The defaults and ``FitConfig(**pairs)`` on the same clouds, calls alternating (the
+    order swapped every round), each compiled first: rates and per-round time ratios."""
+    other = cfg._replace(**_parse_fields(pairs)).check()
+    configs = {"defaults": cfg, "against": other}
+    for c in configs.values():
+        jax.block_until_ready(pt.fit_superquadrics(clouds, key, c))
+    times = {k: [] for k in configs}
+    for r in range(rounds):
+        for name in (("defaults", "against") if r % 2 == 0 else ("against", "defaults")):
+            t0 = time.perf_counter()
+            jax.block_until_ready(pt.fit_superquadrics(clouds, key, configs[name]))
+            times[name].append(time.perf_counter() - t0)
+    ratios = [d / o for d, o in zip(times["defaults"], times["against"])]
+    B = len(clouds)
+    out = {"fields": _parse_fields(pairs), "batch": B, "rounds": rounds,
+           "fits_per_s_best": {k: B / min(v) for k, v in times.items()},
+           "fits_per_s_median": {k: B / float(np.median(v)) for k, v in times.items()},
+           "time_ratio_defaults_over_against": {"median": float(np.median(ratios)), "per_round": ratios},
+           "timed_calls_s": times}
+    med = out["fits_per_s_median"]
+    log(f"against {out['fields']}: defaults {med['defaults']:.1f}, other {med['against']:.1f} fits/s (medians); "
+        f"time ratio {out['time_ratio_defaults_over_against']['median']:.3f}")
+    return out
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="tiny smoke run: batches 1,6; scipy on 5 clouds")
@@ -69,6 +122,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--n-scipy", type=int, default=50, help="clouds for the scipy baseline")
     ap.add_argument("--n-points", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--against", action="append", default=[], metavar="FIELD=VALUE",
+                    help="also time FitConfig(FIELD=VALUE) at batch 200, alternating with the defaults")
+    ap.add_argument("--rounds", type=int, default=10, help="alternating calls of each config for --against")
     a = ap.parse_args(argv)
     if a.quick:
         a.batches, a.n_scipy = "1,6", 5
@@ -130,6 +186,8 @@ def main(argv=None) -> dict:
     log(f"scipy trf: {scipy['fits_per_s']:.1f} fits/s ({scipy['ms_per_fit']:.1f} ms/fit, one core)")
 
     ref_B = 200 if 200 in batches else max(batches)
+    against = _against(a.against, clouds[:ref_B], key, cfg, a.rounds) if a.against else None
+
     ratio = ptool[str(ref_B)]["fits_per_s"] / scipy["fits_per_s"]
     out = {
         "benchmark": "fit_speed",
@@ -149,6 +207,7 @@ def main(argv=None) -> dict:
         "compile_s": compile_s,
         "ptool": ptool,
         "scipy_trf": scipy,
+        "against": against,
         "cpu": {
             "cores_available": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
             "os_cpu_count": os.cpu_count(),

@@ -16,7 +16,7 @@ mean-over-tasks differences with 95% intervals from a paired bootstrap over the 
 
 ToolWeb only: the test scans are never used. Each mesh's results are cached per
 configuration under ``--cache`` (JSON; resumable: an interrupted run continues where it
-stopped).
+stopped; keyed by ``_baseline.code_version()``, so a result of other code is recomputed).
 
     python benchmarks/gradient_vs_random.py   # random_20,gradient_10_5,gradient_10_5_hinf,gradient_5_10
 """
@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _baseline import emit, log  # noqa: E402
+from _baseline import code_version, emit, log  # noqa: E402
 from sims_calibration import targets  # noqa: E402
 from vote_weights import paired_bootstrap, toolweb_tools  # noqa: E402
 
@@ -93,7 +93,7 @@ def assess(path: Path, mass: float, config: str, cache: Path) -> dict:
     (the shared seeding, fitting and candidates plus every task's own stages); cached."""
     c = parse_config(config)
     grad = gradient_config(c)
-    settings = {"file": path.name, "mass": mass, "config": config, "ptool": pt.__version__}
+    settings = {"file": path.name, "mass": mass, "config": config, "ptool": code_version()}
     if c["mode"] == "gradient":  # random seeding never reads the gradient settings
         settings["gradient"] = list(grad)
     key = hashlib.sha256(json.dumps(settings).encode()).hexdigest()[:16]

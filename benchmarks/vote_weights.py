@@ -16,7 +16,8 @@ for each task weight against the default one, the mean-over-tasks differences of
 
 ToolWeb only: the test scans are never used. The candidates are cached per mesh under
 ``--cache`` (fit scores and features: task outputs are recomputed from the features with
-the current task functions, so a retrained model needs no new projection).
+the current task functions, so a retrained model needs no new projection; keyed by
+``_baseline.code_version(models=False)``, so candidates of other code are recomputed).
 
     python benchmarks/vote_weights.py --cache /tmp/ptool_votes
 """
@@ -34,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _baseline import emit, log  # noqa: E402
+from _baseline import code_version, emit, log  # noqa: E402
 from projection_calibration import toolweb_meshes  # noqa: E402
 from sims_calibration import reference, targets  # noqa: E402
 
@@ -49,7 +50,7 @@ TASK_WEIGHTS = tuple(sorted({0.0, 0.1, 0.25, 0.35, 0.5, 0.75, 1.0, 2.0, DEFAULT_
 def candidates(path: Path, mass: float, cache: Path, n_seeds: int,
                fit_config: pt.FitConfig = pt.FitConfig()) -> dict[str, np.ndarray]:
     """``{"fit": (K,), "features": (K, 31)}`` of one mesh, from the cache when its key matches."""
-    settings = {"file": path.name, "mass": mass, "n_seeds": n_seeds, "seed": 0, "ptool": pt.__version__,
+    settings = {"file": path.name, "mass": mass, "n_seeds": n_seeds, "seed": 0, "ptool": code_version(models=False),
                 "fit_config": repr(fit_config)}
     key = hashlib.sha256(json.dumps(settings).encode()).hexdigest()[:16]
     f = cache / f"{path.stem}.npz"

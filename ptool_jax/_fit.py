@@ -13,8 +13,9 @@ Per cloud (METHOD.md 2):
    on a few points; the best start of each kind by ``D(P,S) + D(S,P)``;
 3. fine stage: bounded LM with Cauchy reweighting on the Solina-Bajcsy cost
    ``sqrt(a1 a2 a3) (F^e1 - 1)`` (a Sampson distance for the superparaboloid, whose
-   ``F`` vanishes on its surface; ``FitConfig.cost="radial"`` takes Euclidean distances
-   instead, as :data:`PARTIAL_VIEW` does); scales are capped by the data's extent in the SQ's
+   ``F`` vanishes on its surface; ``FitConfig.cost="radial"`` and
+   ``FitConfig.paraboloid_distance="profile"`` take Euclidean distances instead, as
+   :data:`PARTIAL_VIEW` does); scales are capped by the data's extent in the SQ's
    own frame (the paper's bounding-box bounds); the tapered sub-fit starts from the
    plain fit with each of its axes as the tapering axis, the bent one from a
    least-squares estimate of the data's bending (``FitConfig.multistart``, for partial
@@ -43,7 +44,7 @@ from ._nearest import FAR_POINT, nearest
 from ._order import masked_quantile, smallest, valid_first, weighted_median
 from ._quadric import box_starts, paraboloid_starts
 from ._residuals import (_B, _E, _K, _LOGA, _T, _W, ellipsoid_jacobian, ellipsoid_residuals, local_points,
-                         paraboloid_jacobian, paraboloid_local, paraboloid_residuals, undeform)
+                         PARABOLOID_DISTANCES, paraboloid_jacobian, paraboloid_local, paraboloid_residuals, undeform)
 from ._rotation import matrix_to_euler_zyz, rot_z, rotvec_to_matrix
 from ._sampling import _sample_points, _sample_points_normals
 from ._superquadric import SUPERELLIPSOID, SUPERPARABOLOID, Superquadric
@@ -89,13 +90,19 @@ class FitConfig(NamedTuple):
     n_refine_stages: LM stages of the tapered and bent sub-fits, started from the plain
       fit (the three tapered starts are compared by a trimmed mean of squared residuals).
     robust: Cauchy reweighting against outliers.
-    cost: ``"solina"`` (default: the paper's Solina-Bajcsy cost for the superellipsoid
-      sub-fits, the Sampson distance for the superparaboloid) or ``"radial"`` (the radial
-      Euclidean distance, and the superparaboloid's distance to its profile in each point's
-      vertical half-plane, :func:`._residuals._profile_terms`). Under noise the Sampson
-      distance biases the superparaboloid towards a cone (e1 at its bound 2 on 6 of the 9
-      failed noisy bowls of :data:`PARTIAL_VIEW`); the profile distance does not
-      (2026-12-23: noisy bowls 0.82 -> 0.96 there).
+    cost: the superellipsoid sub-fits' residual: ``"solina"`` (default: the paper's
+      Solina-Bajcsy cost) or ``"radial"`` (the radial Euclidean distance).
+    paraboloid_distance: the superparaboloid sub-fit's residual: ``"sampson"`` (default:
+      ``F / |grad F|``, a first-order distance) or ``"profile"`` (the Euclidean distance to its
+      profile in each point's vertical half-plane, :func:`._residuals._profile_terms`; on in
+      :data:`PARTIAL_VIEW`). Under noise the Sampson distance biases the superparaboloid towards
+      a cone (e1 at its bound 2 on 6 of the 9 failed noisy bowls of :data:`PARTIAL_VIEW`); the
+      profile distance does not (noisy bowls 0.82 -> 0.96 there, 0.84 -> 0.98 with the
+      defaults; ToolWeb's segments with a relative fit score below 0.1 87.3% -> 90.3%). It is
+      not the default (2026-12-23, session 29): projection on ToolWeb's 113 tools came out no
+      better (accuracy -0.03, 95% interval -0.06 to -0.00, with the shipped thresholds; -0.03,
+      -0.06 to 0.01, with thresholds recalibrated on each fitter's extraction) and the fit
+      5-10% slower, against a speed goal the defaults meet by less.
     extent: how scales are capped by the data (see :func:`_limit_extent`): ``"span"``
       (default, the paper's bounding-box bound) or ``"radius"`` (for partial views).
       On ToolWeb segments the defaults gave the lowest fit scores; for partial views
@@ -140,6 +147,7 @@ class FitConfig(NamedTuple):
     n_refine_stages: int = 3
     robust: bool = True
     cost: str = "solina"
+    paraboloid_distance: str = "sampson"
     extent: str = "span"
     subfits: tuple[str, ...] = SUBFITS
     dtype: str = "float32"
@@ -150,7 +158,8 @@ class FitConfig(NamedTuple):
     def check(self) -> "FitConfig":
         """``self``, or a ValueError naming the bad field (a typo must not silently
         select another variant)."""
-        for field, allowed in (("cost", ("solina", "radial")), ("extent", ("span", "radius")),
+        for field, allowed in (("cost", ("solina", "radial")), ("paraboloid_distance", PARABOLOID_DISTANCES),
+                               ("extent", ("span", "radius")),
                                ("select", ("symmetric", "points")), ("dtype", ("float32", "float64"))):
             if getattr(self, field) not in allowed:
                 raise ValueError(f"FitConfig.{field} must be one of {allowed}, got {getattr(self, field)!r}")
@@ -175,9 +184,11 @@ class FitConfig(NamedTuple):
 #: same day, then 0.60 to 0.96 on bent and 0.92 to 0.98 on superparaboloid partial views and
 #: 0.72 to 0.90 on superparaboloids with 20% outliers; the tapered sub-fit's box starts in a
 #: quadric's eigenframe (2026-12-23) then 0.86 to 0.94 on tapered partial views; the
-#: superparaboloid's profile distance (``cost="radial"``, the same day) then 0.82 to 0.96 on
-#: noisy superparaboloids, 0.90 to 0.96 with 20% outliers and 0.98 to 1.00 on partial views.
-PARTIAL_VIEW = FitConfig(cost="radial", extent="radius", select="points", similarity=True, multistart=True)
+#: superparaboloid's profile distance (``paraboloid_distance="profile"``, the same day) then
+#: 0.82 to 0.96 on noisy superparaboloids, 0.90 to 0.96 with 20% outliers and 0.98 to 1.00 on
+#: partial views.
+PARTIAL_VIEW = FitConfig(cost="radial", paraboloid_distance="profile", extent="radius", select="points",
+                         similarity=True, multistart=True)
 
 
 class FitResult(NamedTuple):
@@ -211,15 +222,16 @@ def _unpack(x: jax.Array):
     return jnp.exp(x[_LOGA]), x[_E], x[_K], x[_B]
 
 
-def _residual_functions(variant: str, cost: str):
+def _residual_functions(variant: str, config: FitConfig):
     """``(residual_fn(x, R0, qT), jacobian_fn(x, R0, qT))`` of a sub-fit's LM (points ``qT``
-    ``(3, M)``, :mod:`._residuals`; ``cost`` is :attr:`FitConfig.cost`)."""
+    ``(3, M)``, :mod:`._residuals`; :attr:`FitConfig.cost` for the superellipsoids,
+    :attr:`FitConfig.paraboloid_distance` for the superparaboloid)."""
     free = _FREE[variant]
     if variant == "paraboloid":
-        return (partial(paraboloid_residuals, cost=cost),
-                partial(paraboloid_jacobian, free=free, cost=cost))
-    return (partial(ellipsoid_residuals, variant=variant, cost=cost),
-            partial(ellipsoid_jacobian, free=free, variant=variant, cost=cost))
+        d = config.paraboloid_distance
+        return (partial(paraboloid_residuals, distance=d), partial(paraboloid_jacobian, free=free, distance=d))
+    return (partial(ellipsoid_residuals, variant=variant, cost=config.cost),
+            partial(ellipsoid_jacobian, free=free, variant=variant, cost=config.cost))
 
 
 #: Points within this many robust spreads (1.4826 MAD) of a superparaboloid's surface, or
@@ -245,7 +257,7 @@ def _truncate_rim(x: jax.Array, R0: jax.Array, qT: jax.Array, w: jax.Array) -> j
     a, e, _, _ = _unpack(x)
     p = local_points(x, R0, qT)
     z = p[2]
-    r = jnp.abs(paraboloid_local(p, x, rim=False))
+    r = jnp.abs(paraboloid_local(p, x, rim=False, distance="sampson"))
     spread = 1.4826 * weighted_median(r, w)
     near = (w > 0) & (r <= jnp.maximum(RIM_SPREADS * spread, RIM_FLOOR))
     zmax = jnp.max(jnp.where(near, z, -jnp.inf)) - RIM_NOISE * spread
@@ -649,7 +661,7 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
     lo, hi = _bounds(dtype)
 
     def run(x0, R0, variant, n_pts, n_stages, robust_from, keep=0.7):
-        resid, jac = _residual_functions(variant, config.cost)
+        resid, jac = _residual_functions(variant, config)
         qq, ww = qT_lm[:, :n_pts], w_lm[:n_pts]
         st = lm_minimise(
             lambda x: resid(x, R0, qq), x0, lo, hi, _FREE[variant], ww,

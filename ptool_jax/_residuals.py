@@ -23,7 +23,7 @@ from ._rotation import rotvec_to_matrix
 from ._superquadric import _EPS, _section_term, paraboloid_value_and_grad
 
 __all__ = ["local_points", "undeform", "ellipsoid_residuals", "ellipsoid_jacobian", "paraboloid_local",
-           "paraboloid_residuals", "paraboloid_jacobian", "VARIANTS"]
+           "paraboloid_residuals", "paraboloid_jacobian", "VARIANTS", "PARABOLOID_DISTANCES"]
 
 #: Deformations of the superellipsoid residual: ``"plain"``, ``"tapered"``, ``"bent"``.
 VARIANTS = ("plain", "tapered", "bent")
@@ -166,10 +166,15 @@ def ellipsoid_jacobian(x: jax.Array, R0: jax.Array, qT: jax.Array, free: np.ndar
     return _with_pose_columns(r, cols, dr_dp, d, R, dR, free)
 
 
-def paraboloid_local(p: jax.Array, x: jax.Array, rim: bool = True, cost: str = "solina") -> jax.Array:
+#: Distances of the superparaboloid residual: ``"sampson"`` (first order, ``F / |grad F|``)
+#: and ``"profile"`` (Euclidean, in each point's vertical half-plane).
+PARABOLOID_DISTANCES = ("sampson", "profile")
+
+
+def paraboloid_local(p: jax.Array, x: jax.Array, rim: bool = True, distance: str = "sampson") -> jax.Array:
     """:func:`paraboloid_residuals` at local points ``p`` ``(3, M)``."""
     a = jnp.exp(x[_LOGA])
-    if cost == "radial":
+    if distance == "profile":
         return _profile_terms(p, a, x[_E])[0]
     F, grad = paraboloid_value_and_grad(p, a, x[_E])
     sampson = F / jnp.sqrt(jnp.sum(grad * grad, axis=0) + 1e-12)
@@ -177,17 +182,17 @@ def paraboloid_local(p: jax.Array, x: jax.Array, rim: bool = True, cost: str = "
 
 
 def paraboloid_residuals(x: jax.Array, R0: jax.Array, qT: jax.Array, rim: bool = True,
-                         cost: str = "solina") -> jax.Array:
+                         distance: str = "sampson") -> jax.Array:
     """``(M,)`` residuals of a superparaboloid fit
-    (``F = ((x/a1)^(2/e2) + (y/a2)^(2/e2))^(e2/e1) - z/a3``; ``rim`` and ``cost`` static).
+    (``F = ((x/a1)^(2/e2) + (y/a2)^(2/e2))^(e2/e1) - z/a3``; ``rim`` and ``distance`` static).
 
-    ``cost="solina"``: the Sampson distance ``F / |grad F|``, the algebraic residual's
+    ``distance="sampson"``: the Sampson distance ``F / |grad F|``, the algebraic residual's
     first-order distance, plus (``rim``) how far a point lies above its rim ``z = a3``.
-    ``cost="radial"``: the Euclidean distance within the point's vertical half-plane to the
-    profile curve there (:func:`_profile_terms`; the curve ends at the rim, so ``rim`` does not
-    apply); under noise the Sampson distance biases the fit towards a cone (e1 -> 2), this one
-    does not."""
-    return paraboloid_local(local_points(x, R0, qT), x, rim, cost)
+    ``distance="profile"``: the Euclidean distance within the point's vertical half-plane to
+    the profile curve there (:func:`_profile_terms`; the curve ends at the rim, so ``rim`` does
+    not apply); under noise the Sampson distance biases the fit towards a cone (e1 -> 2), this
+    one does not."""
+    return paraboloid_local(local_points(x, R0, qT), x, rim, distance)
 
 
 #: The foot-point search of :func:`_profile_foot`: grid points across the bracket, then
@@ -343,11 +348,11 @@ def _paraboloid_terms(p: jax.Array, a: jax.Array, e: jax.Array):
 
 
 def paraboloid_jacobian(x: jax.Array, R0: jax.Array, qT: jax.Array, free: np.ndarray,
-                        cost: str = "solina") -> tuple[jax.Array, jax.Array]:
+                        distance: str = "sampson") -> tuple[jax.Array, jax.Array]:
     """:func:`paraboloid_residuals` ``r`` ``(M,)`` and its transposed Jacobian ``(F, M)`` over the ``free``
     parameters: the local derivatives in closed form (:func:`_paraboloid_terms` or
     :func:`_profile_terms`), then the pose's chain rule as in :func:`ellipsoid_jacobian`."""
     p, d, R, dR = _pose(x, R0, qT)
-    terms = _profile_terms if cost == "radial" else _paraboloid_terms
+    terms = _profile_terms if distance == "profile" else _paraboloid_terms
     r, dr_dp, dr_dx = terms(p, jnp.exp(x[_LOGA]), x[_E])
     return _with_pose_columns(r, dict(enumerate(dr_dx)), dr_dp, d, R, dR, free)

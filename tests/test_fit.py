@@ -293,21 +293,28 @@ def test_partial_view_tapered_shapes_start_from_the_quadric_frame_too():
     assert np.sum(err < 0.02) >= 23, np.sort(err)
 
 
-def test_partial_view_fits_noisy_bowls_without_the_sampson_distance_bias():
-    """Under noise the Sampson distance F / |grad F| drew superparaboloid fits towards a cone
-    (e1 at its bound 2 on 6 of the 9 failed noisy bowls of benchmarks/fit_accuracy.py);
-    PARTIAL_VIEW (cost="radial") fits each point's distance to the profile in its vertical
-    half-plane instead (benchmarks/fit_accuracy.py, 50 bowls with noise of +-5% of a1: 0.82 ->
-    0.96). On these 12 noisy bowls 12 are recovered and the fitted e1 is 0.015 too high on
-    average; with the Sampson distance 9, and 0.072 (measured)."""
+@pytest.mark.parametrize("config", ["defaults_with_profile", "partial_view"])
+def test_noisy_bowls_are_fitted_without_the_sampson_distance_bias(config):
+    """Under noise the Sampson distance F / |grad F| draws superparaboloid fits towards a cone
+    (e1 at its bound 2 on 6 of the 9 failed noisy bowls of benchmarks/fit_accuracy.py's
+    PARTIAL_VIEW row); FitConfig.paraboloid_distance="profile" (on in PARTIAL_VIEW) fits each
+    point's distance to the profile in its vertical half-plane instead (50 bowls with noise of
+    +-5% of a1: PARTIAL_VIEW 0.82 -> 0.96, the defaults 0.84 -> 0.98). On these 12 noisy bowls
+    both recover 12 and the fitted e1 is 0.014-0.015 too high on average; with the Sampson
+    distance 9 and +0.072 (PARTIAL_VIEW), 8 and +0.17 (the defaults; measured)."""
+    cfg = pt.PARTIAL_VIEW if config == "partial_view" else pt.FitConfig(paraboloid_distance="profile")
     rng = np.random.default_rng(2)
     sqs = [random_sq(rng, "paraboloid") for _ in range(12)]
     clouds = [c + 0.05 * float(sq.scale[0]) * rng.uniform(-1, 1, c.shape) for c, sq in zip(_clouds(sqs), sqs)]
-    fits = pt.fit_superquadrics(clouds, 0, pt.PARTIAL_VIEW)
+    true_e1 = np.array([float(sq.shape[0]) for sq in sqs])
+    fits = pt.fit_superquadrics(clouds, 0, cfg)
     err = _errors(sqs, fits)
     assert np.sum(err < 0.02) >= 11, np.sort(err)
-    e1_bias = np.mean(np.asarray(fits.sub_sqs.shape[:, 3, 0]) - [float(sq.shape[0]) for sq in sqs])
+    e1_bias = np.mean(np.asarray(fits.sub_sqs.shape[:, 3, 0]) - true_e1)
     assert abs(e1_bias) < 0.04, e1_bias
+    if config != "partial_view":  # the defaults' Sampson distance on the same clouds
+        sampson = pt.fit_superquadrics(clouds, 0, pt.FitConfig())
+        assert np.mean(np.asarray(sampson.sub_sqs.shape[:, 3, 0]) - true_e1) > 0.1
 
 
 def test_partial_view_multistart_recovers_bowls_tapered_and_bent_shapes_from_one_side():
@@ -369,7 +376,8 @@ def test_bend_starts_turn_the_bending_plane_and_keep_it_for_the_cross_section_fl
         assert sag[lateral] > 0.05 > 0.01 > sag[1 - lateral], (k, sag)
 
 
-@pytest.mark.parametrize("field,value", [("cost", "Solina"), ("extent", "box"), ("select", "one-sided"),
+@pytest.mark.parametrize("field,value", [("cost", "Solina"), ("paraboloid_distance", "radial"), ("extent", "box"),
+                                         ("select", "one-sided"),
                                          ("subfits", ("tapered",)), ("subfits", ("plain", "cone"))])
 def test_bad_fit_config_is_a_clear_error(field, value):
     with pytest.raises(ValueError, match=field):

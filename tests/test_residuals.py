@@ -47,8 +47,8 @@ def test_ellipsoid_jacobian_equals_forward_mode(variant, cost):
         np.testing.assert_allclose(J.T, ref, rtol=1e-8, atol=1e-10 * float(jnp.max(jnp.abs(ref))))
 
 
-@pytest.mark.parametrize("cost", ["solina", "radial"])
-def test_paraboloid_jacobian_equals_forward_mode(cost):
+@pytest.mark.parametrize("distance", RS.PARABOLOID_DISTANCES)
+def test_paraboloid_jacobian_equals_forward_mode(distance):
     """The closed-form Jacobians of both superparaboloid residuals (the Sampson distance; the
     profile distance, whose foot point the forward mode holds fixed as the closed form does).
     The foot point's last Newton step is kept or not by comparing two nearly equal distances,
@@ -59,12 +59,12 @@ def test_paraboloid_jacobian_equals_forward_mode(cost):
         qT = jnp.asarray(np.random.default_rng(20 + seed).normal(0, 0.6, (3, 200)))
         free = F._FREE["paraboloid"]
         idx = np.flatnonzero(free)
-        r, J = RS.paraboloid_jacobian(x, R0, qT, free, cost)
-        ref = jax.jacfwd(lambda xf: RS.paraboloid_residuals(x.at[idx].set(xf), R0, qT, cost=cost))(x[idx])
-        np.testing.assert_allclose(r, RS.paraboloid_residuals(x, R0, qT, cost=cost), rtol=1e-12, atol=1e-14)
+        r, J = RS.paraboloid_jacobian(x, R0, qT, free, distance)
+        ref = jax.jacfwd(lambda xf: RS.paraboloid_residuals(x.at[idx].set(xf), R0, qT, distance=distance))(x[idx])
+        np.testing.assert_allclose(r, RS.paraboloid_residuals(x, R0, qT, distance=distance), rtol=1e-12, atol=1e-14)
         p = np.asarray(RS.local_points(x, R0, qT))
         assert (p[2] > np.exp(x[2])).any() and (p[2] < np.exp(x[2])).any()  # the rim term's both sides
-        tol = 1e-8 if cost == "solina" else 1e-6
+        tol = 1e-8 if distance == "sampson" else 1e-6
         np.testing.assert_allclose(J.T, ref, rtol=tol, atol=tol * 1e-2 * float(jnp.max(jnp.abs(ref))))
 
 
@@ -85,9 +85,9 @@ def test_residuals_vanish_on_the_surface_the_parameters_describe(variant):
         sq = F._to_sq(x, R0, kind, jnp.eye(3), jnp.zeros(3), jnp.asarray(1.0))
         qT = jnp.asarray(pt.sample_surface(sq, pt.random_key(seed), 400).points).T
         if variant == "paraboloid":
-            for cost in ("solina", "radial"):
-                r = RS.paraboloid_residuals(x, R0, qT, rim=False, cost=cost)
-                assert float(jnp.max(jnp.abs(r))) < 1e-6, cost
+            for distance in RS.PARABOLOID_DISTANCES:
+                r = RS.paraboloid_residuals(x, R0, qT, rim=False, distance=distance)
+                assert float(jnp.max(jnp.abs(r))) < 1e-6, distance
             continue
         far = RS.ellipsoid_residuals(x, R0, 1.5 * qT, variant, "radial")
         assert float(jnp.median(jnp.abs(far))) > 1e-2  # (not zero everywhere)
@@ -118,7 +118,7 @@ def test_profile_distance_is_the_euclidean_distance_to_a_round_bowl(e1):
         surf = _bowl_surface(np.asarray(a), e1, e2)
         near = surf[rng.integers(len(surf), size=150)] + rng.uniform(-0.1, 0.1, (150, 3))
         q = np.concatenate([near, rng.uniform(-0.7, 0.7, (50, 3)) + [0, 0, 0.5]])  # and anywhere
-        r = np.asarray(RS.paraboloid_residuals(x, jnp.eye(3), jnp.asarray(q.T), cost="radial"))
+        r = np.asarray(RS.paraboloid_residuals(x, jnp.eye(3), jnp.asarray(q.T), distance="profile"))
         true = np.array([np.sqrt(np.min(np.sum((surf - p) ** 2, 1))) for p in q])
         grid = 2 * np.pi * max(a) / 720  # the grid's spacing bounds its own error
         assert np.all(np.abs(r) >= true - grid)
