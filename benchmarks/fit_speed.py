@@ -22,9 +22,9 @@ Run (from the repository root)::
     .venv/bin/python benchmarks/fit_speed.py --batches 200 --against paraboloid_distance=sampson
 
 ``--against FIELD=VALUE`` (repeatable) also times ``FitConfig(FIELD=VALUE, ...)`` at batch
-200 (else the largest batch), calls of the two configurations alternating (``--rounds`` each), and reports
-both rates and the median per-round time ratio (the defaults over the other): on this
-machine's drifting speed, the way to see a change of a few percent.
+200 (else the largest batch), calls of the two configurations alternating (``--rounds``
+each), and reports both rates and the median per-round time ratio (the defaults over the
+other): on this machine's drifting speed, the way to see a change of a few percent.
 
 Prints one JSON object on stdout; progress goes to stderr.
 """
@@ -90,7 +90,8 @@ def _parse_fields(pairs: list[str]) -> dict:
 def _against(pairs: list[str], clouds: list, key, cfg, rounds: int) -> dict:
     """The defaults and ``FitConfig(**pairs)`` on the same clouds, calls alternating (the
     order swapped every round), each compiled first: rates and per-round time ratios."""
-    other = cfg._replace(**_parse_fields(pairs)).check()
+    fields = _parse_fields(pairs)
+    other = cfg._replace(**fields).check()
     configs = {"defaults": cfg, "against": other}
     for c in configs.values():
         jax.block_until_ready(pt.fit_superquadrics(clouds, key, c))
@@ -102,7 +103,7 @@ def _against(pairs: list[str], clouds: list, key, cfg, rounds: int) -> dict:
             times[name].append(time.perf_counter() - t0)
     ratios = [d / o for d, o in zip(times["defaults"], times["against"])]
     B = len(clouds)
-    out = {"fields": _parse_fields(pairs), "batch": B, "rounds": rounds,
+    out = {"fields": fields, "batch": B, "rounds": rounds,
            "fits_per_s_best": {k: B / min(v) for k, v in times.items()},
            "fits_per_s_median": {k: B / float(np.median(v)) for k, v in times.items()},
            "time_ratio_defaults_over_against": {"median": float(np.median(ratios)), "per_round": ratios},
