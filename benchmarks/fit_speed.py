@@ -21,10 +21,11 @@ Run (from the repository root)::
     .venv/bin/python benchmarks/fit_speed.py --quick                 # smoke test (< 1 min)
     .venv/bin/python benchmarks/fit_speed.py --batches 200 --against paraboloid_distance=sampson
 
-``--against FIELD=VALUE`` (repeatable) also times ``FitConfig(FIELD=VALUE, ...)`` at batch
-200 (else the largest batch), calls of the two configurations alternating (``--rounds``
-each), and reports both rates and the median per-round time ratio (the defaults over the
-other): on this machine's drifting speed, the way to see a change of a few percent.
+``--against FIELD=VALUE`` (repeatable; ``--against PARTIAL_VIEW`` for that preset) also
+times ``FitConfig(FIELD=VALUE, ...)`` at batch 200 (else the largest batch), calls of the
+two configurations alternating (``--rounds`` each), and reports both rates and the median
+per-round time ratio (the defaults over the other): on this machine's drifting speed, the
+way to see a change of a few percent.
 
 Prints one JSON object on stdout; progress goes to stderr.
 """
@@ -68,10 +69,15 @@ def make_clouds(n: int, n_points: int, seed: int) -> list[np.ndarray]:
 
 def _parse_fields(pairs: list[str]) -> dict:
     """``["field=value", ...]`` -> FitConfig keyword arguments (ints, floats, booleans and
-    strings; a comma makes a tuple of strings)."""
+    strings; a comma makes a tuple of strings). ``PARTIAL_VIEW`` stands for the fields in which
+    :data:`ptool_jax.PARTIAL_VIEW` differs from the defaults."""
     fields = pt.FitConfig._fields
     out = {}
     for pair in pairs:
+        if pair == "PARTIAL_VIEW":
+            out.update({f: getattr(pt.PARTIAL_VIEW, f) for f in fields
+                        if getattr(pt.PARTIAL_VIEW, f) != getattr(pt.FitConfig(), f)})
+            continue
         name, sep, value = pair.partition("=")
         if not sep or name not in fields:
             raise SystemExit(f"--against {pair!r}: expected FIELD=VALUE with FIELD one of {sorted(fields)}")
@@ -124,7 +130,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--n-points", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--against", action="append", default=[], metavar="FIELD=VALUE",
-                    help="also time FitConfig(FIELD=VALUE) at batch 200, alternating with the defaults")
+                    help="also time FitConfig(FIELD=VALUE) (or PARTIAL_VIEW) at batch 200, alternating with the defaults")
     ap.add_argument("--rounds", type=int, default=10, help="alternating calls of each config for --against")
     a = ap.parse_args(argv)
     if a.quick:

@@ -85,7 +85,11 @@ def nearest(P: jax.Array, S: jax.Array, col_masks: Sequence[jax.Array] = (), *, 
             own = jnp.min(jax.lax.dynamic_slice_in_dim(d2, k0, bs, axis=1) + eye, axis=0)
             m = jax.lax.dynamic_update_slice_in_dim(m, own, k0, axis=0)
         if argmin:
-            j = jnp.argmin(d2, axis=0).astype(jnp.int32) + k0
+            # the first row holding the block's minimum (jnp.argmin's choice on ties) as a plain
+            # min-reduction: XLA CPU's variadic argmin reduce took 2.0-2.5 ms per 1000 x 1000 pair
+            # against 1.0 ms for this (blocks of 16 clouds, one process, 2026-12-24; equal indices)
+            rows = jax.lax.broadcasted_iota(jnp.int32, d2.shape, 0)
+            j = jnp.min(jnp.where(d2 == m[None, :], rows, bs), axis=0) + k0
             idx = jnp.where(m < best, j, idx)
         cols = tuple(jnp.min(d2 + a, axis=1) for a in adds)
         return (jnp.minimum(best, m), idx), cols

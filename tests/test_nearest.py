@@ -61,3 +61,18 @@ def test_scores_with_outliers_equal_those_of_the_full_matrix(n_out):
     ref_in = d[ins].min(1).mean() + d[ins].min(0).mean()
     np.testing.assert_allclose([score, inlier_score], [ref, ref_in], rtol=2e-5)
     assert (n_out == 0) == bool(np.isclose(ref, ref_in, rtol=1e-6))  # the outliers change the score
+
+
+@pytest.mark.parametrize("K", [BLOCK // 2, 3 * BLOCK + 37])
+def test_argmin_is_the_first_nearest_sample_on_ties(K):
+    """On integer coordinates the squared distances are exact and ties are common: the index
+    is the first of the minimal samples, within a block and across blocks, as ``np.argmin``."""
+    rng = np.random.default_rng(K)
+    P = jnp.asarray(rng.integers(0, 4, size=(300, 3)), jnp.float32)
+    S = jnp.asarray(rng.integers(0, 4, size=(K, 3)), jnp.float32)
+    row, j, _ = jax.jit(lambda P, S: nearest(P, S, argmin=True))(P, S)
+    d2 = ((np.asarray(P)[:, None, :] - np.asarray(S)[None, :, :]) ** 2).sum(-1)
+    ties = (d2 == d2.min(1, keepdims=True)).sum(1)
+    assert ties.max() > 1  # the case this test is for
+    np.testing.assert_array_equal(np.asarray(j), d2.argmin(1))
+    np.testing.assert_array_equal(np.asarray(row), d2.min(1))
