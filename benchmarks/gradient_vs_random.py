@@ -7,7 +7,7 @@ projects each of the 113 ToolWeb meshes with a mass (its vertices as an unsegmen
 authors' masses, all five tasks in one :func:`project.project_tasks` call, seed 0) under each
 configuration of ``--configs`` (``<mode>_<seeds>[_<steps>[_h<headroom>]]``, e.g. ``random_20``,
 ``gradient_5``, ``gradient_5_10``: 5 seeds, 10 Adam steps, ``gradient_5_10_hinf``: the task term
-uncapped; defaults otherwise) and reports per configuration and task the accuracy and
+uncapped, ``random_20_pv``: the seeded clouds fitted with ``pt.PARTIAL_VIEW``; defaults otherwise) and reports per configuration and task the accuracy and
 balanced accuracy of the winner's category (with the shipped thresholds, and with thresholds
 cross-validated over the tools, :func:`cv_categories`), the Spearman correlation of its raw
 output against the ToolWeb targets (as ``vote_weights.py``), the seconds per tool (all five
@@ -56,16 +56,22 @@ METRICS = {"accuracy": ("accuracy", "cat"), "balanced_accuracy": ("balanced_accu
 
 
 def parse_config(name: str) -> dict:
-    """``"gradient_5_10_h0.5"`` -> ``{"mode": "gradient", "n_seeds": 5, "steps": 10, "headroom": 0.5}``
-    (steps or headroom None: the default; ``hinf``: no cap on the task term)."""
+    """``"gradient_5_10_h0.5"`` -> ``{"mode": "gradient", "n_seeds": 5, "steps": 10, "headroom": 0.5,
+    "partial_view": False}`` (steps or headroom None: the default; ``hinf``: no cap on the task
+    term; a trailing ``_pv``: the seeded clouds fitted with ``pt.PARTIAL_VIEW``)."""
     parts = name.split("_")
-    bad = SystemExit(f"bad configuration {name!r}: want <random|gradient>_<seeds>[_<steps>[_h<headroom>]]")
+    bad = SystemExit(f"bad configuration {name!r}: want <random|gradient>_<seeds>[_<steps>[_h<headroom>]][_pv]")
+    pv = len(parts) > 2 and parts[-1] == "pv"
+    parts = parts[:-1] if pv else parts
     if parts[0] not in ("random", "gradient") or len(parts) not in (2, 3, 4):
         raise bad
     if len(parts) == 4 and not parts[3].startswith("h"):
         raise bad
-    return {"mode": parts[0], "n_seeds": int(parts[1]), "steps": int(parts[2]) if len(parts) >= 3 else None,
-            "headroom": float(parts[3][1:]) if len(parts) == 4 else None}
+    try:
+        return {"mode": parts[0], "n_seeds": int(parts[1]), "steps": int(parts[2]) if len(parts) >= 3 else None,
+                "headroom": float(parts[3][1:]) if len(parts) == 4 else None, "partial_view": pv}
+    except ValueError:
+        raise bad from None
 
 
 def gradient_config(c: dict) -> GradientConfig:
@@ -103,7 +109,8 @@ def assess(path: Path, mass: float, config: str, cache: Path) -> dict:
         if d.get("key") == key:
             return d
     t0 = time.perf_counter()
-    res = project_tasks(path, list(TASK_NAMES), mass, n_seeds=c["n_seeds"], mode=c["mode"], gradient=grad)
+    res = project_tasks(path, list(TASK_NAMES), mass, n_seeds=c["n_seeds"], mode=c["mode"], gradient=grad,
+                        fit_config=pt.PARTIAL_VIEW if c["partial_view"] else pt.FitConfig())
     wall = time.perf_counter() - t0
     shared = res[0].seconds["seed_and_fit"] + res[0].seconds["candidates"]
     d = {"key": key, "wall_s": wall, "seconds": shared + sum(task_seconds(r.seconds) for r in res),
@@ -118,7 +125,7 @@ def assess(path: Path, mass: float, config: str, cache: Path) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--configs", default="random_20,gradient_10_5,gradient_10_5_hinf,gradient_5_10",
-                    help="comma-separated <mode>_<seeds>[_<steps>[_h<headroom>]]; the first is the reference")
+                    help="comma-separated <mode>_<seeds>[_<steps>[_h<headroom>]][_pv]; the first is the reference")
     ap.add_argument("--cache", default="/tmp/ptool_gradient_vs_random")
     ap.add_argument("--draws", type=int, default=2000, help="bootstrap draws")
     ap.add_argument("--limit", type=int, default=None, help="only the first N meshes (smoke test)")
