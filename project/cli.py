@@ -93,8 +93,9 @@ def _png_path(base: str, task: str, many: bool) -> str:
     return f"{root}_{task}{ext or '.png'}"
 
 
-_PARTIAL_HELP = ("fit the seeded clouds with ptool_jax.PARTIAL_VIEW (an experiment for single-view scans; "
-                 "on ToolWeb's full meshes it made projection less accurate)")
+_PARTIAL_HELP = ("fit the seeded clouds with ptool_jax.PARTIAL_VIEW, for single-view scans (on the Kinect dev "
+                 "scans more balanced than the defaults; on full views and ToolWeb's meshes less accurate, and "
+                 "1.6x slower: docs/RESULTS.md)")
 
 
 def _run_tasks(points, tasks, mass, args, label: str):
