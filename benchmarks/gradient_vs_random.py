@@ -7,8 +7,9 @@ projects each of the 113 ToolWeb meshes with a mass (its vertices as an unsegmen
 authors' masses, all five tasks in one :func:`project.project_tasks` call, seed 0) under each
 configuration of ``--configs`` (``<mode>_<seeds>[_<steps>[_h<headroom>]]``, e.g. ``random_20``,
 ``gradient_5``, ``gradient_5_10``: 5 seeds, 10 Adam steps, ``gradient_5_10_hinf``: the task term
-uncapped, ``random_20_pv``: the seeded clouds fitted with ``pt.PARTIAL_VIEW``; defaults otherwise) and reports per configuration and task the accuracy and
-balanced accuracy of the winner's category (with the shipped thresholds, and with thresholds
+uncapped, ``random_20_pv``: the seeded clouds fitted with ``pt.PARTIAL_VIEW``; defaults
+otherwise) and reports per configuration and task the accuracy and balanced accuracy of the
+winner's category (with the shipped thresholds, and with thresholds
 cross-validated over the tools, :func:`cv_categories`), the Spearman correlation of its raw
 output against the ToolWeb targets (as ``vote_weights.py``), the seconds per tool (all five
 tasks, the first mesh's compilations left out), and against the first configuration the
