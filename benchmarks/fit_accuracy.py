@@ -17,7 +17,9 @@ anchors below were measured), and generated ``tapered``, ``bent``, ``paraboloid`
 the centroid of the clean cloud).
 
 Methods: ``ptool`` (``pt.FitConfig()``), ``ptool_partial_view``
-(``pt.PARTIAL_VIEW``: ``pt.FitConfig(cost="radial", extent="radius", select="points")``) and ``scipy_trf`` (one
+(``pt.PARTIAL_VIEW``: ``pt.FitConfig(cost="radial", extent="radius", select="points", ...)``),
+``ptool_any_view`` (``pt.ANY_VIEW``: the defaults, then ``PARTIAL_VIEW`` for the clouds whose
+fit scores above its sampling floor; each cell also counts the ``refitted`` clouds) and ``scipy_trf`` (one
 ``scipy.optimize.least_squares(method="trf")`` per cloud on the Solina-Bajcsy cost
 of a plain superellipsoid from a PCA start, see ``_baseline.py``; on the deformed
 sets it is still a plain fit and reported as such).
@@ -80,8 +82,9 @@ from ptool_jax._metrics import surface_chamfer  # noqa: E402
 SUCCESS = 0.02
 SETS = ("plain", "tapered", "bent", "paraboloid")
 METHODS = {
-    "ptool": dict(),
-    "ptool_partial_view": pt.PARTIAL_VIEW._asdict(),
+    "ptool": pt.FitConfig(),
+    "ptool_partial_view": pt.PARTIAL_VIEW,
+    "ptool_any_view": pt.ANY_VIEW,
     "scipy_trf": None,
 }
 ANCHORS = {
@@ -240,6 +243,10 @@ def run_ptool(name, cfg, sets, per_cloud, seed) -> tuple[dict, dict]:
             st["median_fit_score_over_max_scale"] = float(
                 np.median(np.asarray(res.fit_score) / np.array([float(np.max(np.asarray(g.scale))) for g in gts]))
             )
+            if isinstance(cfg, pt.Fallback):  # how many were refitted (outside the timed calls)
+                first = pt.fit_superquadrics(cl, key, cfg.first)
+                mult = pt.floor_multiple(first.fit_score, first.n_points, pt.surface_areas(first.sq), cfg.first.n_points)
+                st["refitted"] = int(np.sum(mult > cfg.above))
             if c == "b_partial":
                 fails = [i for i in range(len(cl)) if not r[i] < SUCCESS]
                 st["failures_as_good_as_truth"] = sum(
@@ -328,7 +335,7 @@ def main(argv=None) -> dict:
         if METHODS[m] is None:
             results[m] = run_scipy(sets, [s for s in a.scipy_sets.split(",") if s], a.per_cloud)
         else:
-            results[m], timing[m] = run_ptool(m, pt.FitConfig(**METHODS[m]), sets, a.per_cloud, a.seed)
+            results[m], timing[m] = run_ptool(m, METHODS[m], sets, a.per_cloud, a.seed)
 
     summary = {
         m: {s: {c: [round(v["success_rate"], 3), round(v["median"], 5), round(v["p90"], 5),
@@ -357,6 +364,8 @@ def main(argv=None) -> dict:
         "methods": {
             "ptool": "pt.FitConfig() (all four sub-fits)",
             "ptool_partial_view": "pt.PARTIAL_VIEW = " + repr(pt.PARTIAL_VIEW),
+            "ptool_any_view": "pt.ANY_VIEW: the defaults, then pt.PARTIAL_VIEW for the clouds whose default fit "
+                              f"scores above {pt.ANY_VIEW.above} times its sampling floor",
             "scipy_trf": "scipy least_squares trf, Solina-Bajcsy cost, plain superellipsoid, PCA start (benchmarks/_baseline.py)",
         },
         "results": results,

@@ -21,7 +21,8 @@ Run (from the repository root)::
     .venv/bin/python benchmarks/fit_speed.py --quick                 # smoke test (< 1 min)
     .venv/bin/python benchmarks/fit_speed.py --batches 200 --against paraboloid_distance=sampson
 
-``--against FIELD=VALUE`` (repeatable; ``--against PARTIAL_VIEW`` for that preset) also
+``--against FIELD=VALUE`` (repeatable; ``--against PARTIAL_VIEW`` for that preset; ``--against
+ANY_VIEW``, alone, for the :data:`ptool_jax.ANY_VIEW` fallback) also
 times ``FitConfig(FIELD=VALUE, ...)`` at batch 200 (else the largest batch), calls of the
 two configurations alternating (``--rounds`` each), and reports both rates and the median
 per-round time ratio (the defaults over the other): on this machine's drifting speed, the
@@ -96,8 +97,11 @@ def _parse_fields(pairs: list[str]) -> dict:
 def _against(pairs: list[str], clouds: list, key, cfg, rounds: int) -> dict:
     """The defaults and ``FitConfig(**pairs)`` on the same clouds, calls alternating (the
     order swapped every round), each compiled first: rates and per-round time ratios."""
-    fields = _parse_fields(pairs)
-    other = cfg._replace(**fields).check()
+    if pairs == ["ANY_VIEW"]:  # the whole pt.ANY_VIEW fallback (defaults, then PARTIAL_VIEW)
+        fields, other = "ANY_VIEW", pt.ANY_VIEW
+    else:
+        fields = _parse_fields(pairs)
+        other = cfg._replace(**fields).check()
     configs = {"defaults": cfg, "against": other}
     for c in configs.values():
         jax.block_until_ready(pt.fit_superquadrics(clouds, key, c))
@@ -130,7 +134,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--n-points", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--against", action="append", default=[], metavar="FIELD=VALUE",
-                    help="also time FitConfig(FIELD=VALUE) (or PARTIAL_VIEW) at batch 200, alternating with the defaults")
+                    help="also time FitConfig(FIELD=VALUE) (or PARTIAL_VIEW, or ANY_VIEW alone) at batch 200, alternating with the defaults")
     ap.add_argument("--rounds", type=int, default=10, help="alternating calls of each config for --against")
     a = ap.parse_args(argv)
     if a.quick:

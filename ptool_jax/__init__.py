@@ -11,14 +11,18 @@ _jax.config.update("jax_enable_x64", True)
 
 from ._deform import bend as bend, taper as taper, unbend as unbend, untaper as untaper  # noqa: E402
 from ._fit import (  # noqa: E402
+    ANY_VIEW as ANY_VIEW,
     PARTIAL_VIEW as PARTIAL_VIEW,
+    Fallback as Fallback,
     SUBFITS as SUBFITS,
     FitConfig as FitConfig,
     FitResult as FitResult,
     fit_points as fit_points,
     fit_superquadric as fit_superquadric,
     fit_superquadrics as fit_superquadrics,
+    floor_multiple as floor_multiple,
     prepare_clouds as prepare_clouds,
+    surface_areas as surface_areas,
     symmetric_distance as symmetric_distance,
 )
 from ._io import (  # noqa: E402

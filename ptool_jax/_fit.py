@@ -52,12 +52,16 @@ from ._superquadric import SUPERELLIPSOID, SUPERPARABOLOID, Superquadric
 __all__ = [
     "SUBFITS",
     "PARTIAL_VIEW",
+    "ANY_VIEW",
+    "Fallback",
     "FitConfig",
     "FitResult",
     "fit_points",
     "fit_superquadric",
     "fit_superquadrics",
+    "floor_multiple",
     "prepare_clouds",
+    "surface_areas",
     "symmetric_distance",
 ]
 
@@ -189,6 +193,87 @@ class FitConfig(NamedTuple):
 #: partial views.
 PARTIAL_VIEW = FitConfig(cost="radial", paraboloid_distance="profile", extent="radius", select="points",
                          similarity=True, multistart=True)
+
+#: The fit score of an exact fit to a clean, complete cloud (its sampling floor), in units of
+#: ``sqrt(A)`` for a surface of area ``A``: ``FLOOR * (sqrt(1000 / K) + sqrt(1000 / n)) / 2``
+#: for ``K`` surface samples (``FitConfig.n_points``) and ``n`` points (each side of the score,
+#: ``D(P,S)`` and ``D(S,P)``, is about a constant times a sample's or a point's spacing).
+#: Measured 2026-12-24 with the defaults on 30 clean clouds of each kind and 1000 / 400 / 150
+#: points: medians 0.0285-0.0288 / 0.0287-0.0294 / 0.0284-0.0305, 95th percentiles at most
+#: 0.035 (a few poor fits) but for 150-point superparaboloids (0.050).
+FLOOR = 0.0287
+
+
+def surface_areas(sqs: Superquadric) -> np.ndarray:
+    """``(B,)`` surface areas (m^2) of a batch of SQs (any kinds; superparaboloids without
+    their rim's cap), on the grid :data:`AREA_GRID`, in compiled chunks of :data:`AREA_CHUNKS`
+    (the smallest that holds the batch, else the largest)."""
+    leaves = jax.tree.map(np.asarray, sqs)
+    B = int(np.shape(leaves.scale)[0])
+    chunk = next((c for c in AREA_CHUNKS if c >= B), AREA_CHUNKS[-1])
+    out = []
+    for s0 in range(0, B, chunk):
+        idx = np.minimum(np.arange(s0, s0 + chunk), B - 1)
+        out.append(np.asarray(_areas_chunk(jax.tree.map(lambda v: v[idx], leaves)))[: B - s0])
+    return np.concatenate(out)
+
+
+#: SQs per compiled call of :func:`surface_areas`, and the grid of its areas (cells along the
+#: profile, around z): 200 fitted SQs in 39 ms, within 1.6% of the areas on :data:`SCORE_GRID`
+#: (106 ms; 2026-12-24). A chunk of 16 keeps a small batch's areas from costing 256 SQs' time.
+AREA_CHUNKS = (16, 256)
+AREA_GRID = (12, 24)
+
+
+@jax.jit
+def _areas_chunk(sqs: Superquadric) -> jax.Array:
+    from ._sampling import _sample_uv_area
+
+    return jax.vmap(lambda sq: _sample_uv_area(sq, jax.random.key(0), 1, AREA_GRID)[1])(sqs)
+
+
+def floor_multiple(fit_score, n_points, area, n_samples: int = 1000) -> np.ndarray:
+    """``fit_score`` (m) over the sampling floor (:data:`FLOOR`) of a fitted surface of ``area``
+    (m^2) with ``n_points`` points: about 1 for an exact fit to a clean full view, more for a
+    partial view (the fit's hidden side is far from every point), noise, outliers or a bad
+    fit. Array arguments broadcast."""
+    n = np.maximum(np.asarray(n_points, float), 1.0)
+    floor = FLOOR * np.sqrt(np.asarray(area, float)) * (np.sqrt(1000.0 / n_samples) + np.sqrt(1000.0 / n)) / 2
+    return np.asarray(fit_score, float) / np.maximum(floor, 1e-300)
+
+
+class Fallback(NamedTuple):
+    """Fit every cloud with ``first``, then refit with ``then`` those whose first fit scores
+    above ``above`` times its sampling floor (:func:`floor_multiple`), and report the refit.
+
+    :data:`ANY_VIEW` (the defaults, then :data:`PARTIAL_VIEW`) is for clouds that may be full
+    or partial views, clean or not: a clean full view costs the defaults' time, any other
+    cloud both fits'. ``above`` = 1.08 was chosen on ``benchmarks/fit_accuracy.py``'s clouds at
+    ``--seed 1`` (2026-12-24; its generated sets, and the shared plain clouds with another key),
+    where the defaults' floor multiples were 0.97-1.04 on clean clouds (5th-95th percentiles,
+    each kind), 1.18-3.85 on partial views, 1.00-1.86 with +-5% noise and 2.3-10 with 20%
+    outliers: it refitted 2 of the 200 clean clouds and did as well as the better of the two
+    configurations in every cell; 1.05 did too, 1.03 refitted 12 clean clouds, 1.10 and 1.15
+    lost one and two partial views.
+    """
+
+    first: FitConfig = FitConfig()
+    then: FitConfig = PARTIAL_VIEW
+    above: float = 1.08
+
+    def check(self) -> "Fallback":
+        """``self``, or a ValueError naming the bad field."""
+        if not (isinstance(self.first, FitConfig) and isinstance(self.then, FitConfig)):
+            raise ValueError("Fallback.first and Fallback.then must be FitConfig")
+        if not np.isfinite(self.above) or self.above <= 0:
+            raise ValueError(f"Fallback.above must be a positive number, got {self.above!r}")
+        self.first.check()
+        self.then.check()
+        return self
+
+
+#: The defaults, and :data:`PARTIAL_VIEW` for the clouds they fit badly (:class:`Fallback`).
+ANY_VIEW = Fallback()
 
 
 class FitResult(NamedTuple):
@@ -993,7 +1078,7 @@ def _cloud_keys(key: jax.Array, start: jax.Array) -> tuple[jax.Array, jax.Array]
 def fit_superquadrics(
     clouds: Sequence[np.ndarray],
     key: jax.Array | int = 0,
-    config: FitConfig = FitConfig(),
+    config: "FitConfig | Fallback" = FitConfig(),
     *,
     workers: int | None = None,
     progress: bool = False,
@@ -1007,7 +1092,9 @@ def fit_superquadrics(
     separate cores (default: all). Cloud ``i`` gets the key ``fold_in(key, i)``, so
     results do not depend on the batch layout or the number of cores, up to rounding
     (a vmapped block orders the solver's float32 arithmetic differently: ~0.1% of the
-    score). The solver runs in ``config.dtype``; results are float64.
+    score). The solver runs in ``config.dtype``; results are float64. ``config`` may be a
+    :class:`Fallback` (e.g. :data:`ANY_VIEW`): a first fit of every cloud, then a second one,
+    with another configuration, of the clouds the first fitted badly.
 
     Returns:
       A batched :class:`FitResult` (leading axis = clouds, in input order).
@@ -1015,7 +1102,6 @@ def fit_superquadrics(
       CloudError: a cloud is empty, too small, non-finite or degenerate.
     """
     from ._io import validate_points
-    from ._progress import progress_bar
 
     if len(clouds) == 0:
         raise ValueError("fit_superquadrics: no clouds given")
@@ -1027,18 +1113,55 @@ def fit_superquadrics(
         key = jax.random.wrap_key_data(key)  # a legacy uint32 key: the same stream, typed
     B = len(clouds)
     workers = workers or _workers()
-    block = _block_size(B, workers)
-    n_blocks = -(-B // block)
-    pad = n_blocks * block - B
     # keys and downsampling seeds per cloud (and per padding slot), from fold_in(key, i):
     # independent of the batch layout. Host-side work is NumPy and fixed-shape programs, so a
     # new batch size compiles nothing but, at most, a new block size's fit program.
-    kd, seeds = zip(*(jax.tree.map(np.asarray, _cloud_keys(key, s)) for s in range(0, B + pad, KEY_CHUNK)))
+    block = _block_size(B, workers)
+    n_keys = -(-B // block) * block
+    kd, seeds = zip(*(jax.tree.map(np.asarray, _cloud_keys(key, s)) for s in range(0, n_keys, KEY_CHUNK)))
     kd, seeds = np.concatenate(kd), np.concatenate(seeds)
+    impl = jax.random.key_impl(key)
+    if not isinstance(config, Fallback):
+        out = _fit_keyed(clouds, kd, seeds, impl, config, workers, progress)
+    else:
+        out = _fit_keyed(clouds, kd, seeds, impl, config.first, workers, progress)
+        multiple = floor_multiple(out.fit_score, out.n_points, surface_areas(out.sq), config.first.n_points)
+        redo = np.flatnonzero(multiple > config.above)
+        if len(redo):
+            again = _fit_keyed([clouds[i] for i in redo], kd[redo], seeds[redo], impl, config.then, workers, progress)
+            out = jax.tree.map(lambda a, b: _replace_rows(a, redo, b), out, again)
+    # concatenated in NumPy and device_put: jnp operations (jnp.asarray included) compile anew
+    # for every batch size, 1.5-2 s in all (measured)
+    return jax.tree.map(jax.device_put, out)
+
+
+def _replace_rows(a: np.ndarray, rows: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a`` with ``a[rows] = b`` (a copy; dtypes of ``a``)."""
+    a = np.array(a)
+    a[rows] = b
+    return a
+
+
+def _fit_keyed(clouds: list[np.ndarray], kd: np.ndarray, seeds: np.ndarray, impl, config: FitConfig,
+               workers: int, progress: bool) -> FitResult:
+    """:func:`fit_superquadrics` on validated ``clouds`` with the key data ``kd`` and
+    downsampling ``seeds`` of each cloud (rows beyond ``len(clouds)``: the padding slots'; if
+    there are too few, row 0 pads). Returns a NumPy :class:`FitResult` of ``len(clouds)`` rows
+    (floats as float64)."""
+    from ._progress import progress_bar
+
+    B = len(clouds)
+    block = _block_size(B, workers)
+    n_blocks = -(-B // block)
+    n = n_blocks * block
+    if len(kd) < n:
+        kd = np.concatenate([kd, np.repeat(kd[:1], n - len(kd), axis=0)])
+        seeds = np.concatenate([seeds, np.repeat(seeds[:1], n - len(seeds))])
+    pad = n - B
     PM = [prepare_clouds([c], config.n_points, int(sd)) for c, sd in zip(clouds, seeds)]
     P = np.concatenate([p for p, _ in PM] + [PM[0][0]] * pad)
     M = np.concatenate([m for _, m in PM] + [PM[0][1]] * pad)
-    dt, impl = np.dtype(config.dtype), jax.random.key_impl(key)
+    dt = np.dtype(config.dtype)
 
     def run(i):
         sl = slice(i * block, (i + 1) * block)
@@ -1050,13 +1173,12 @@ def fit_superquadrics(
         bar = progress_bar(ex.map(run, range(n_blocks)), total=B, enabled=progress, desc="fitting", unit="cloud",
                            step=block)
         outs = list(bar)
-    # concatenated in NumPy and device_put: jnp operations (jnp.asarray included) compile anew
-    # for every batch size, 1.5-2 s in all (measured)
-    return jax.tree.map(lambda *v: jax.device_put(np.concatenate(v)[:B].astype(
-        np.float64 if np.issubdtype(v[0].dtype, np.floating) else v[0].dtype)), *outs)
+    return jax.tree.map(lambda *v: np.concatenate(v)[:B].astype(
+        np.float64 if np.issubdtype(v[0].dtype, np.floating) else v[0].dtype), *outs)
 
 
-def fit_superquadric(points: np.ndarray, key: jax.Array | int = 0, config: FitConfig = FitConfig()) -> FitResult:
+def fit_superquadric(points: np.ndarray, key: jax.Array | int = 0, config: "FitConfig | Fallback" = FitConfig()
+                     ) -> FitResult:
     """Fit one SQ to one cloud ``points`` ``(N, 3)`` (metres). See :func:`fit_superquadrics`.
 
     >>> import numpy as np, ptool_jax as pt

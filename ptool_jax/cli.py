@@ -117,9 +117,11 @@ def _positive_float(text: str) -> float:
 
 
 def _fit_config(args: argparse.Namespace):
-    """The fitter settings a command's ``--partial-view`` flag asks for."""
-    from ._fit import PARTIAL_VIEW, FitConfig
+    """The fitter settings a command's ``--partial-view`` (or ``ptool fit``'s ``--any-view``) flag asks for."""
+    from ._fit import ANY_VIEW, PARTIAL_VIEW, FitConfig
 
+    if getattr(args, "any_view", False):
+        return ANY_VIEW
     return PARTIAL_VIEW if args.partial_view else FitConfig()
 
 
@@ -491,9 +493,13 @@ def _build_parser() -> _Parser:
     f.add_argument("--json", metavar="OUT", help="write the fits to this JSON file (metres, radians)")
     f.add_argument("--png", metavar="OUT", help="draw the first cloud and its fits into this PNG (three views)")
     f.add_argument("--seed", type=int, default=0, help="random seed of the fit (default 0)")
-    f.add_argument("--partial-view", action="store_true",
-                   help="the cloud shows one side of a whole shape (a single depth image): let the fit extend "
-                        "beyond the points (ptool_jax.PARTIAL_VIEW)")
+    view = f.add_mutually_exclusive_group()
+    view.add_argument("--partial-view", action="store_true",
+                      help="the cloud shows one side of a whole shape (a single depth image): let the fit extend "
+                           "beyond the points (ptool_jax.PARTIAL_VIEW)")
+    view.add_argument("--any-view", action="store_true",
+                      help="full or partial views, clean or not: fit with the defaults, and refit with --partial-view's "
+                           "settings the clouds whose fit scores above its sampling floor (ptool_jax.ANY_VIEW)")
     f.set_defaults(func=_cmd_fit)
 
     e = sub.add_parser(

@@ -118,13 +118,14 @@ def test_fit_ply(tmp_path):
 
 
 def test_fit_partial_view_flag_selects_the_preset(tmp_path, monkeypatch):
-    """``--partial-view`` fits with ``PARTIAL_VIEW`` (its accuracy is tested in test_fit).
+    """``--partial-view`` fits with ``PARTIAL_VIEW``, ``--any-view`` with ``ANY_VIEW`` (their
+    accuracy is tested in test_fit), and the two exclude each other.
 
     The spy records the configuration and fits with the defaults, whose program this
     module's other tests have compiled: compiling ``PARTIAL_VIEW`` here as well cost
     80 s of a worker while test_fit compiled it on the other."""
     import ptool_jax._fit as fit_module
-    from ptool_jax import PARTIAL_VIEW, FitConfig
+    from ptool_jax import ANY_VIEW, PARTIAL_VIEW, FitConfig
 
     seen = []
     real = fit_module.fit_superquadrics
@@ -135,10 +136,12 @@ def test_fit_partial_view_flag_selects_the_preset(tmp_path, monkeypatch):
 
     monkeypatch.setattr(fit_module, "fit_superquadrics", spy)
     path = _write_ply(tmp_path / "e.ply", _ellipsoid())
-    for flag in ([], ["--partial-view"]):
+    for flag in ([], ["--partial-view"], ["--any-view"]):
         rc, _, err = _run(["fit", path, *flag])
         assert rc == 0, err
-    assert seen == [FitConfig(), PARTIAL_VIEW]
+    assert seen == [FitConfig(), PARTIAL_VIEW, ANY_VIEW]
+    rc, _, err = _run(["fit", path, "--partial-view", "--any-view"])
+    assert rc != 0 and "not allowed with" in err
 
 
 def test_units_mm(tmp_path):

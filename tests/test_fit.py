@@ -224,6 +224,53 @@ def test_partial_view_preset_recovers_whole_shapes_from_one_side():
                                np.asarray(fits.fit_score))
 
 
+def test_exact_fits_to_clean_full_views_score_at_their_sampling_floor(recovered):
+    """floor_multiple: an exact fit's D(P,S) + D(S,P) is the sampling floor of its area and
+    point count, about 1 for every kind, below ANY_VIEW's refit threshold."""
+    for kind, (sqs, fits, err) in recovered.items():
+        m = pt.floor_multiple(fits.fit_score, fits.n_points, pt.surface_areas(fits.sq))
+        good = err < 0.005
+        assert good.sum() >= 15 and np.all((m[good] > 0.9) & (m[good] < pt.ANY_VIEW.above)), (kind, m[good])
+
+
+def test_surface_areas_of_known_shapes():
+    r, h = 0.04, 0.1
+    sphere = pt.Superquadric.create([r, r, r])
+    cylinder = pt.Superquadric.create([r, r, h], shape=[0.05, 1.0])
+    sqs = jax.tree.map(lambda *v: jnp.stack(v), sphere, cylinder)
+    a = pt.surface_areas(sqs)
+    np.testing.assert_allclose(a[0], 4 * np.pi * r * r, rtol=0.02)  # the coarse AREA_GRID: -1.6%
+    np.testing.assert_allclose(a[1], 2 * np.pi * r * 2 * h + 2 * np.pi * r * r, rtol=0.03)
+
+
+def test_any_view_refits_the_views_the_defaults_fit_badly_with_partial_view():
+    """ANY_VIEW: the defaults' fit where it reaches its sampling floor (clean full views),
+    PARTIAL_VIEW's (the same keys, so the same fit as in a PARTIAL_VIEW batch) elsewhere."""
+    rng = np.random.default_rng(11)
+    sqs = [random_sq(rng, "plain") for _ in range(8)]
+    full = _clouds(sqs)
+    clouds = full[:4] + [_partial(c, rng) for c in full[4:]]
+    auto = pt.fit_superquadrics(clouds, 0, pt.ANY_VIEW)
+    default = pt.fit_superquadrics(clouds, 0)
+    partial = pt.fit_superquadrics(clouds, 0, pt.PARTIAL_VIEW)
+    m = pt.floor_multiple(default.fit_score, default.n_points, pt.surface_areas(default.sq))
+    redo = m > pt.ANY_VIEW.above
+    assert not redo[:4].any() and redo[4:].all(), m
+    for a, d, p in zip(jax.tree.leaves(auto), jax.tree.leaves(default), jax.tree.leaves(partial)):
+        a, d, p = np.asarray(a), np.asarray(d), np.asarray(p)
+        assert a.dtype == d.dtype
+        np.testing.assert_allclose(a[~redo], d[~redo], rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(a[redo], p[redo], rtol=1e-6, atol=1e-9)
+    assert np.mean(_errors(sqs, auto) < 0.02) > np.mean(_errors(sqs, default) < 0.02)
+
+
+@pytest.mark.parametrize("kw,msg", [(dict(above=0.0), "above"), (dict(above=float("nan")), "above"),
+                                    (dict(first=dict()), "FitConfig"), (dict(then=pt.FitConfig(cost="x")), "cost")])
+def test_bad_fallback_is_a_clear_error(kw, msg):
+    with pytest.raises(ValueError, match=msg):
+        pt.fit_superquadrics([np.random.default_rng(0).normal(size=(50, 3))], 0, pt.Fallback(**kw))
+
+
 def test_quadric_starts_find_the_axis_and_apex_of_a_partial_bowl():
     """An elliptic paraboloid is a quadric, so the algebraic fit behind PARTIAL_VIEW's extra
     superparaboloid starts is exact on it: from one side of a turned bowl (its PCA axes
