@@ -499,7 +499,8 @@ def _build_parser() -> _Parser:
                            "beyond the points (ptool_jax.PARTIAL_VIEW)")
     view.add_argument("--any-view", action="store_true",
                       help="full or partial views, clean or not: fit with the defaults, and refit with --partial-view's "
-                           "settings the clouds whose fit scores above its sampling floor (ptool_jax.ANY_VIEW)")
+                           "settings the clouds whose fit scores above 1.08 times its sampling floor, what an exact fit to a "
+                           "clean full view scores (ptool_jax.ANY_VIEW)")
     f.set_defaults(func=_cmd_fit)
 
     e = sub.add_parser(
