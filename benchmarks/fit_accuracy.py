@@ -244,9 +244,7 @@ def run_ptool(name, cfg, sets, per_cloud, seed) -> tuple[dict, dict]:
                 np.median(np.asarray(res.fit_score) / np.array([float(np.max(np.asarray(g.scale))) for g in gts]))
             )
             if isinstance(cfg, pt.Fallback):  # how many were refitted (outside the timed calls)
-                first = pt.fit_superquadrics(cl, key, cfg.first)
-                mult = pt.floor_multiple(first.fit_score, first.n_points, pt.surface_areas(first.sq), cfg.first.n_points)
-                st["refitted"] = int(np.sum(mult > cfg.above))
+                st["refitted"] = int(np.sum(cfg.to_refit(pt.fit_superquadrics(cl, key, cfg.first))))
             if c == "b_partial":
                 fails = [i for i in range(len(cl)) if not r[i] < SUCCESS]
                 st["failures_as_good_as_truth"] = sum(

@@ -271,6 +271,12 @@ class Fallback(NamedTuple):
         self.then.check()
         return self
 
+    def to_refit(self, first: "FitResult") -> np.ndarray:
+        """``(B,)`` bool: which clouds of ``first`` (a batched fit with :attr:`first`) are
+        refitted with :attr:`then` (floor multiple above :attr:`above`)."""
+        area = surface_areas(first.sq)
+        return floor_multiple(first.fit_score, first.n_points, area, self.first.n_points) > self.above
+
 
 #: The defaults, and :data:`PARTIAL_VIEW` for the clouds they fit badly (:class:`Fallback`).
 ANY_VIEW = Fallback()
@@ -1125,8 +1131,7 @@ def fit_superquadrics(
         out = _fit_keyed(clouds, kd, seeds, impl, config, workers, progress)
     else:
         out = _fit_keyed(clouds, kd, seeds, impl, config.first, workers, progress)
-        multiple = floor_multiple(out.fit_score, out.n_points, surface_areas(out.sq), config.first.n_points)
-        redo = np.flatnonzero(multiple > config.above)
+        redo = np.flatnonzero(config.to_refit(out))
         if len(redo):
             again = _fit_keyed([clouds[i] for i in redo], kd[redo], seeds[redo], impl, config.then, workers, progress)
             out = jax.tree.map(lambda a, b: _replace_rows(a, redo, b), out, again)
