@@ -7,9 +7,9 @@ projects each of the 113 ToolWeb meshes with a mass (its vertices as an unsegmen
 authors' masses, all five tasks in one :func:`project.project_tasks` call, seed 0) under each
 configuration of ``--configs`` (``<mode>_<seeds>[_<steps>[_h<headroom>]]``, e.g. ``random_20``,
 ``gradient_5``, ``gradient_5_10``: 5 seeds, 10 Adam steps, ``gradient_5_10_hinf``: the task term
-uncapped, ``random_20_pv``: the seeded clouds fitted with ``pt.PARTIAL_VIEW``; defaults
-otherwise) and reports per configuration and task the accuracy and balanced accuracy of the
-winner's category (with the shipped thresholds, and with thresholds
+uncapped, ``random_20_pv``: the seeded clouds fitted with ``pt.PARTIAL_VIEW``, ``random_20_av``:
+with ``pt.ANY_VIEW``; defaults otherwise) and reports per configuration and task the accuracy
+and balanced accuracy of the winner's category (with the shipped thresholds, and with thresholds
 cross-validated over the tools, :func:`cv_categories`), the Spearman correlation of its raw
 output against the ToolWeb targets (as ``vote_weights.py``), the seconds per tool (all five
 tasks, the first mesh's compilations left out), and against the first configuration the
@@ -56,21 +56,28 @@ METRICS = {"accuracy": ("accuracy", "cat"), "balanced_accuracy": ("balanced_accu
            "cv_balanced_accuracy": ("balanced_accuracy", "cv")}
 
 
+#: a configuration's trailing suffix -> the fit of its seeded clouds (none: the defaults)
+FIT_SUFFIXES = {"pv": "partial_view", "av": "any_view"}
+FITS = {"defaults": pt.FitConfig(), "partial_view": pt.PARTIAL_VIEW, "any_view": pt.ANY_VIEW}
+
+
 def parse_config(name: str) -> dict:
     """``"gradient_5_10_h0.5"`` -> ``{"mode": "gradient", "n_seeds": 5, "steps": 10, "headroom": 0.5,
-    "partial_view": False}`` (steps or headroom None: the default; ``hinf``: no cap on the task
-    term; a trailing ``_pv``: the seeded clouds fitted with ``pt.PARTIAL_VIEW``)."""
+    "partial_view": False, "fit": "defaults"}`` (steps or headroom None: the default; ``hinf``: no
+    cap on the task term; a trailing ``_pv`` or ``_av``: the seeded clouds fitted with
+    ``pt.PARTIAL_VIEW`` or ``pt.ANY_VIEW``, :data:`FIT_SUFFIXES`)."""
     parts = name.split("_")
-    bad = SystemExit(f"bad configuration {name!r}: want <random|gradient>_<seeds>[_<steps>[_h<headroom>]][_pv]")
-    pv = len(parts) > 2 and parts[-1] == "pv"
-    parts = parts[:-1] if pv else parts
+    bad = SystemExit(f"bad configuration {name!r}: want <random|gradient>_<seeds>[_<steps>[_h<headroom>]][_pv|_av]")
+    fit = FIT_SUFFIXES.get(parts[-1], "defaults") if len(parts) > 2 else "defaults"
+    parts = parts[:-1] if fit != "defaults" else parts
     if parts[0] not in ("random", "gradient") or len(parts) not in (2, 3, 4):
         raise bad
     if len(parts) == 4 and not parts[3].startswith("h"):
         raise bad
     try:
         return {"mode": parts[0], "n_seeds": int(parts[1]), "steps": int(parts[2]) if len(parts) >= 3 else None,
-                "headroom": float(parts[3][1:]) if len(parts) == 4 else None, "partial_view": pv}
+                "headroom": float(parts[3][1:]) if len(parts) == 4 else None,
+                "partial_view": fit == "partial_view", "fit": fit}
     except ValueError:
         raise bad from None
 
@@ -111,7 +118,7 @@ def assess(path: Path, mass: float, config: str, cache: Path) -> dict:
             return d
     t0 = time.perf_counter()
     res = project_tasks(path, list(TASK_NAMES), mass, n_seeds=c["n_seeds"], mode=c["mode"], gradient=grad,
-                        fit_config=pt.PARTIAL_VIEW if c["partial_view"] else pt.FitConfig())
+                        fit_config=FITS[c["fit"]])
     wall = time.perf_counter() - t0
     shared = res[0].seconds["seed_and_fit"] + res[0].seconds["candidates"]
     d = {"key": key, "wall_s": wall, "seconds": shared + sum(task_seconds(r.seconds) for r in res),
@@ -126,7 +133,7 @@ def assess(path: Path, mass: float, config: str, cache: Path) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--configs", default="random_20,gradient_10_5,gradient_10_5_hinf,gradient_5_10",
-                    help="comma-separated <mode>_<seeds>[_<steps>[_h<headroom>]][_pv]; the first is the reference")
+                    help="comma-separated <mode>_<seeds>[_<steps>[_h<headroom>]][_pv|_av]; the first is the reference")
     ap.add_argument("--cache", default="/tmp/ptool_gradient_vs_random")
     ap.add_argument("--draws", type=int, default=2000, help="bootstrap draws")
     ap.add_argument("--limit", type=int, default=None, help="only the first N meshes (smoke test)")

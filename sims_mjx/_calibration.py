@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["CALIBRATION_FILE", "thresholds", "fit_thresholds", "best_per_tool"]
+__all__ = ["CALIBRATION_FILE", "OBJECTIVES", "thresholds", "fit_thresholds", "best_per_tool"]
 
 CALIBRATION_FILE = Path(__file__).with_name("calibration.json")
 
@@ -39,19 +39,25 @@ def best_per_tool(outputs: np.ndarray, tool_index: np.ndarray, n_tools: int) -> 
     return np.where(np.isfinite(best), best, np.nan)
 
 
+#: What :func:`fit_thresholds` can maximise.
+OBJECTIVES = ("accuracy", "balanced", "metric1")
+
+
 def fit_thresholds(best: np.ndarray, target: np.ndarray, grid: int = 48, objective: str = "accuracy"
                    ) -> tuple[tuple[float, float, float], float]:
     """Thresholds ``t1 < t2 < t3`` maximising the agreement of ``categorize(best)`` with ``target``.
 
-    ``objective``: ``"accuracy"`` (fraction of tools in their target category) or
+    ``objective``: ``"accuracy"`` (fraction of tools in their target category),
     ``"balanced"`` (the mean over the target categories present of their accuracy, so a
-    rare category counts as much as a common one). Candidates are midpoints between the
+    rare category counts as much as a common one) or ``"metric1"`` (the paper's Metric 1,
+    the mean of ``1 - (category - target)^2 / 9``: a near miss costs little, a 1-for-4 swap
+    everything). Candidates are midpoints between the
     sorted distinct outputs (thinned to ``grid`` quantiles, plus both ends); ties go to
     the widest margins (the median candidate among the best). Tools with a NaN output or
     no target (0) are ignored. Returns ``(thresholds, objective value)``.
     """
-    if objective not in ("accuracy", "balanced"):
-        raise ValueError(f"objective must be 'accuracy' or 'balanced', got {objective!r}")
+    if objective not in OBJECTIVES:
+        raise ValueError(f"objective must be one of {', '.join(map(repr, OBJECTIVES))}, got {objective!r}")
     b = np.asarray(best, float)
     t = np.asarray(target, int)
     ok = np.isfinite(b) & (t >= 1)
@@ -65,10 +71,11 @@ def fit_thresholds(best: np.ndarray, target: np.ndarray, grid: int = 48, objecti
     K = len(cand)
     if K < 3:
         raise ValueError("need at least two distinct outputs to place three thresholds")
-    # per-tool weight (the objective is the weighted count of hits over ``norm``):
-    # 1 each over n (accuracy), or 1/n_c each over the number of categories (balanced)
+    # per-tool weight (the objective is the weighted sum of hits, or of Metric 1's per-tool
+    # terms, over ``norm``): 1 each over n (accuracy, metric1), or 1/n_c each over the number
+    # of categories (balanced)
     cats, counts = np.unique(t, return_counts=True)
-    if objective == "accuracy":
+    if objective != "balanced":
         w, norm = np.ones(len(t)), float(len(t))
     else:
         w, norm = 1.0 / counts[np.searchsorted(cats, t)], float(len(cats))
@@ -77,7 +84,8 @@ def fit_thresholds(best: np.ndarray, target: np.ndarray, grid: int = 48, objecti
     for i in range(K):
         for j in range(i + 1, K - 1):
             c12 = 1 + above[i].astype(int) + above[j]
-            vals = ((c12[None, :] + above[j + 1:]) == t[None, :]) @ w  # every k > j at once
+            c = c12[None, :] + above[j + 1:]  # every k > j at once
+            vals = (1.0 - (c - t[None, :]) ** 2 / 9.0 if objective == "metric1" else c == t[None, :]) @ w
             m = float(vals.max())
             hits = [(i, j, j + 1 + int(k)) for k in np.flatnonzero(np.abs(vals - m) <= 1e-12)]
             if m > best_val + 1e-12:

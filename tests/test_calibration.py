@@ -47,6 +47,27 @@ def test_balanced_objective_keeps_a_rare_category_that_accuracy_gives_up():
         fit_thresholds(best, target, objective="f1")
 
 
+def test_metric1_objective_hedges_where_the_outputs_do_not_tell_1_from_4():
+    # half the tools 1, half 4, outputs unrelated to them: calling a tool 1 or 4 risks a
+    # 1-for-4 swap (Metric 1 term 0), a 2 or a 3 costs at most 4/9, so the Metric-1-optimal
+    # thresholds call most tools 2 or 3 (a constant 2 scores 0.722) and accuracy's do not
+    from project._metrics import metric1
+
+    rng = np.random.default_rng(3)
+    target = np.r_[np.ones(60, int), np.full(60, 4)]
+    best = rng.uniform(0, 1, 120)
+    thr_m, m1 = fit_thresholds(best, target, objective="metric1")
+    thr_a, _ = fit_thresholds(best, target)
+    pm, pa = categorize(best, thr_m), categorize(best, thr_a)
+    assert m1 == pytest.approx(metric1(pm, target)) and m1 >= 1 - (1 + 4) / 9 / 2
+    assert metric1(pa, target) < m1 and np.mean((pm == 2) | (pm == 3)) > 0.5 > np.mean((pa == 2) | (pa == 3))
+    # separable outputs of all four categories: Metric 1 recovers them too
+    target = rng.integers(1, 5, 80)
+    thr, m1 = fit_thresholds(target + rng.uniform(-0.4, 0.4, 80), target, objective="metric1")
+    assert m1 == 1.0
+    np.testing.assert_allclose(thr, [1.5, 2.5, 3.5], atol=0.25)
+
+
 def test_best_per_tool_takes_the_max_and_skips_failures():
     out = np.array([0.1, np.nan, 0.5, np.nan, np.nan])
     tool = np.array([0, 0, 0, 1, 2])
