@@ -35,7 +35,7 @@ from sims_calibration import reference, targets  # noqa: E402
 import ptool_jax as pt  # noqa: E402
 from project import _metrics as metrics, project_dataset  # noqa: E402
 from sims_mjx import TASK_NAMES  # noqa: E402
-from sims_mjx._calibration import fit_thresholds  # noqa: E402
+from sims_mjx._calibration import OBJECTIVES, fit_thresholds  # noqa: E402
 from sims_mjx._simulate import categorize  # noqa: E402
 from train import TaskFunction  # noqa: E402
 
@@ -68,7 +68,7 @@ def main() -> None:
     ap.add_argument("--tasks", default=",".join(TASK_NAMES))
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--limit", type=int, default=None, help="only the first N meshes (smoke test)")
-    ap.add_argument("--objective", default="accuracy", choices=("accuracy", "balanced"))
+    ap.add_argument("--objective", default="accuracy", choices=OBJECTIVES)
     ap.add_argument("--write", action="store_true", help="store the thresholds in train/models/<task>.npz")
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results" / "projection_calibration.json"))
     args = ap.parse_args()

@@ -8,10 +8,15 @@ import pytest
 from ptool_jax._order import masked_quantile, smallest, valid_first, weighted_median
 
 
+#: cloud sizes of the cases: the smallest, odd and even, around a power of two, and the fit's
+#: 1000 points and beyond (each size compiles its own programs: 40 random sizes took 2 min)
+SIZES = (1, 2, 3, 5, 64, 255, 256, 301, 1000, 1099)
+
+
 def _cases(n_cases: int = 40):
     rng = np.random.default_rng(7)
     for _ in range(n_cases):
-        M = int(rng.integers(1, 1100))
+        M = int(rng.choice(SIZES))
         # rounded values give ties; masks from empty to full
         v = np.round(rng.normal(size=M), int(rng.integers(0, 3))).astype(np.float32)
         valid = rng.random(M) < rng.choice([0.0, 0.05, 0.5, 0.95, 1.0])
