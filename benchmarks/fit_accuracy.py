@@ -230,7 +230,7 @@ def run_ptool(name, cfg, sets, per_cloud, seed) -> tuple[dict, dict]:
             jax.block_until_ready(pt.fit_superquadrics(cl, key, cfg))
             warm = time.perf_counter() - t0
             t0 = time.perf_counter()
-            res = jax.block_until_ready(pt.fit_superquadrics(cl, key, cfg))
+            res, refitted = jax.block_until_ready(pt.fit_superquadrics(cl, key, cfg, return_refitted=True))
             wall = time.perf_counter() - t0
             if "compile_s" not in timing:
                 timing.update(first_call_s=warm, first_call_clouds=len(cl), compile_s=warm - wall,
@@ -243,8 +243,8 @@ def run_ptool(name, cfg, sets, per_cloud, seed) -> tuple[dict, dict]:
             st["median_fit_score_over_max_scale"] = float(
                 np.median(np.asarray(res.fit_score) / np.array([float(np.max(np.asarray(g.scale))) for g in gts]))
             )
-            if isinstance(cfg, pt.Fallback):  # how many were refitted (outside the timed calls)
-                st["refitted"] = int(np.sum(cfg.to_refit(pt.fit_superquadrics(cl, key, cfg.first))))
+            if isinstance(cfg, pt.Fallback):  # how many were refitted
+                st["refitted"] = int(np.sum(refitted))
             if c == "b_partial":
                 fails = [i for i in range(len(cl)) if not r[i] < SUCCESS]
                 st["failures_as_good_as_truth"] = sum(

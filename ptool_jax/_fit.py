@@ -1089,7 +1089,8 @@ def fit_superquadrics(
     workers: int | None = None,
     progress: bool = False,
     min_points: int = 20,
-) -> FitResult:
+    return_refitted: bool = False,
+) -> "FitResult | tuple[FitResult, np.ndarray]":
     """Fit one SQ to each of many clouds (a list of ``(N_i, 3)`` arrays, metres).
 
     Clouds are validated, downsampled to ``config.n_points`` (random subset), padded
@@ -1103,7 +1104,9 @@ def fit_superquadrics(
     with another configuration, of the clouds the first fitted badly.
 
     Returns:
-      A batched :class:`FitResult` (leading axis = clouds, in input order).
+      A batched :class:`FitResult` (leading axis = clouds, in input order); with
+      ``return_refitted``, also a ``(B,)`` bool array: which clouds a :class:`Fallback`
+      refitted with its ``then`` (all False for a :class:`FitConfig`).
     Raises:
       CloudError: a cloud is empty, too small, non-finite or degenerate.
     """
@@ -1127,17 +1130,20 @@ def fit_superquadrics(
     kd, seeds = zip(*(jax.tree.map(np.asarray, _cloud_keys(key, s)) for s in range(0, n_keys, KEY_CHUNK)))
     kd, seeds = np.concatenate(kd), np.concatenate(seeds)
     impl = jax.random.key_impl(key)
+    refitted = np.zeros(B, bool)
     if not isinstance(config, Fallback):
         out = _fit_keyed(clouds, kd, seeds, impl, config, workers, progress)
     else:
         out = _fit_keyed(clouds, kd, seeds, impl, config.first, workers, progress)
-        redo = np.flatnonzero(config.to_refit(out))
+        refitted = np.asarray(config.to_refit(out), bool)
+        redo = np.flatnonzero(refitted)
         if len(redo):
             again = _fit_keyed([clouds[i] for i in redo], kd[redo], seeds[redo], impl, config.then, workers, progress)
             out = jax.tree.map(lambda a, b: _replace_rows(a, redo, b), out, again)
     # concatenated in NumPy and device_put: jnp operations (jnp.asarray included) compile anew
     # for every batch size, 1.5-2 s in all (measured)
-    return jax.tree.map(jax.device_put, out)
+    out = jax.tree.map(jax.device_put, out)
+    return (out, refitted) if return_refitted else out
 
 
 def _replace_rows(a: np.ndarray, rows: np.ndarray, b: np.ndarray) -> np.ndarray:

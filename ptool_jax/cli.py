@@ -267,12 +267,18 @@ def _cmd_fit(args: argparse.Namespace) -> int:
             raise _UsageError("nothing to fit: every segment was skipped")
 
     t0 = time.perf_counter()
-    res = fit_superquadrics([c.points for c in clouds], args.seed, _fit_config(args),
-                            progress=len(clouds) > _PROGRESS_FROM)
+    res, refitted = fit_superquadrics([c.points for c in clouds], args.seed, _fit_config(args),
+                                      progress=len(clouds) > _PROGRESS_FROM, return_refitted=True)
     elapsed = time.perf_counter() - t0
     recs = _fit_records(clouds, res)
+    if args.any_view:  # which fits are --partial-view's refits
+        for r, f in zip(recs, refitted):
+            r["refitted"] = bool(f)
     _print_fits(clouds, recs)
     print(_fit_summary(clouds, recs, elapsed, args.example), flush=True)
+    if args.any_view:
+        print(f"--any-view: {int(refitted.sum())} of {len(recs)} refitted with --partial-view's settings "
+              "(fit score above 1.08 x its sampling floor)", flush=True)
 
     if args.json:
         _write_json(args.json, recs)
@@ -480,7 +486,8 @@ def _build_parser() -> _Parser:
                        "--per-segment), kind (plain/tapered/bent/paraboloid), sq_kind "
                        "(superellipsoid/superparaboloid), scale [a1,a2,a3] m, shape [e1,e2], euler_zyz [3] rad, "
                        "centre [3] m, taper [Kx,Ky], bend (bending radius m, 0 = none), fit_score m, n_points "
-                       "(points used by the fit, at most 1000)."),
+                       "(points used by the fit, at most 1000); with --any-view also refitted (true where "
+                       "--partial-view's settings refitted the cloud)."),
     )
     f.add_argument("clouds", nargs="*", metavar="CLOUD",
                    help="point cloud / mesh files (.ply .obj .off .stl .pcd .xyz)")

@@ -136,10 +136,16 @@ def test_fit_partial_view_flag_selects_the_preset(tmp_path, monkeypatch):
 
     monkeypatch.setattr(fit_module, "fit_superquadrics", spy)
     path = _write_ply(tmp_path / "e.ply", _ellipsoid())
+    js = {}
     for flag in ([], ["--partial-view"], ["--any-view"]):
-        rc, _, err = _run(["fit", path, *flag])
+        js[tuple(flag)] = tmp_path / f"fit{len(js)}.json"
+        rc, out, err = _run(["fit", path, *flag, "--json", js[tuple(flag)]])
         assert rc == 0, err
     assert seen == [FitConfig(), PARTIAL_VIEW, ANY_VIEW]
+    # --any-view says which fits were refitted (the spy's defaults refit none)
+    assert "0 of 1 refitted" in out
+    (fit,) = json.loads(js[("--any-view",)].read_text())
+    assert fit["refitted"] is False and "refitted" not in json.loads(js[()].read_text())[0]
     rc, _, err = _run(["fit", path, "--partial-view", "--any-view"])
     assert rc != 0 and "not allowed with" in err
 

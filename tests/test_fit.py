@@ -250,12 +250,13 @@ def test_any_view_refits_the_views_the_defaults_fit_badly_with_partial_view():
     sqs = [random_sq(rng, "plain") for _ in range(8)]
     full = _clouds(sqs)
     clouds = full[:4] + [_partial(c, rng) for c in full[4:]]
-    auto = pt.fit_superquadrics(clouds, 0, pt.ANY_VIEW)
-    default = pt.fit_superquadrics(clouds, 0)
+    auto, refitted = pt.fit_superquadrics(clouds, 0, pt.ANY_VIEW, return_refitted=True)
+    default, none = pt.fit_superquadrics(clouds, 0, return_refitted=True)
     partial = pt.fit_superquadrics(clouds, 0, pt.PARTIAL_VIEW)
     m = pt.floor_multiple(default.fit_score, default.n_points, pt.surface_areas(default.sq))
     redo = m > pt.ANY_VIEW.above
     assert not redo[:4].any() and redo[4:].all(), m
+    assert refitted.dtype == bool and np.array_equal(refitted, redo) and not none.any()
     for a, d, p in zip(jax.tree.leaves(auto), jax.tree.leaves(default), jax.tree.leaves(partial)):
         a, d, p = np.asarray(a), np.asarray(d), np.asarray(p)
         assert a.dtype == d.dtype
