@@ -38,20 +38,12 @@ from vote_weights import paired_bootstrap, toolweb_tools  # noqa: E402
 
 from project import TASK_NAMES  # noqa: E402
 from project import _metrics as metrics  # noqa: E402
-from sims_mjx._calibration import OBJECTIVES, best_per_tool, fit_thresholds  # noqa: E402
+from sims_mjx._calibration import OBJECTIVES, fit_thresholds  # noqa: E402
 from sims_mjx._simulate import categorize  # noqa: E402
 from train import TaskFunction  # noqa: E402
+from train._calibrate import best_outputs  # noqa: E402
 
 MEASURES = ("metric1", "accuracy", "balanced_accuracy")
-
-
-def best_predictions(task: str, V: np.ndarray, tool: np.ndarray, n_tools: int) -> tuple[TaskFunction, np.ndarray]:
-    """The shipped task function and each tool's best predicted output over its p-tools ``(T,)``."""
-    tf = TaskFunction.load(task)
-    raw = np.asarray(tf.predict_ptools(np.asarray(V, np.float64)), np.float64)
-    if hasattr(tf, "output_bounds"):
-        raw = np.clip(raw, *tf.output_bounds())
-    return tf, best_per_tool(raw, tool, n_tools)
 
 
 def cv_thresholds(best: np.ndarray, target: np.ndarray, objective: str, folds: int = 5, seed: int = 0
@@ -83,7 +75,8 @@ def main() -> None:
     truth, out_tasks, thresholds = {}, {}, {}
     for task in TASK_NAMES:
         target, source = targets(task, names, tool_ref, data)
-        tf, best = best_predictions(task, V, tool, len(names))
+        tf = TaskFunction.load(task)
+        best = best_outputs(tf, V, tool, len(names))
         ok = np.array([i for i in use if target[i] > 0])
         proj = np.array([runs[i]["tasks"][task]["score"] for i in ok])
         truth[task] = target[ok]
@@ -91,7 +84,10 @@ def main() -> None:
         for o in OBJECTIVES:
             thr[o] = fit_thresholds(best, target, objective=o)[0]
             fold, per_fold = cv_thresholds(best, target, o)
-            pred[f"cv_{o}"][task] = np.array([categorize(np.array([s]), per_fold[fold[i]])[0] for s, i in zip(proj, ok)])
+            cv = np.zeros(len(ok), int)
+            for f, th in enumerate(per_fold):  # each held-out fold's tools under the others' thresholds
+                cv[fold[ok] == f] = categorize(proj[fold[ok] == f], th)
+            pred[f"cv_{o}"][task] = cv
         for k, th in thr.items():
             pred[k][task] = categorize(proj, th)
         thresholds[task] = {k: list(v) for k, v in thr.items()}

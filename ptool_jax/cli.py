@@ -266,8 +266,9 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         if not clouds:
             raise _UsageError("nothing to fit: every segment was skipped")
 
+    config = _fit_config(args)
     t0 = time.perf_counter()
-    res, refitted = fit_superquadrics([c.points for c in clouds], args.seed, _fit_config(args),
+    res, refitted = fit_superquadrics([c.points for c in clouds], args.seed, config,
                                       progress=len(clouds) > _PROGRESS_FROM, return_refitted=True)
     elapsed = time.perf_counter() - t0
     recs = _fit_records(clouds, res)
@@ -278,7 +279,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     print(_fit_summary(clouds, recs, elapsed, args.example), flush=True)
     if args.any_view:
         print(f"--any-view: {int(refitted.sum())} of {len(recs)} refitted with --partial-view's settings "
-              "(fit score above 1.08 x its sampling floor)", flush=True)
+              f"(fit score above {config.above:g} x its sampling floor)", flush=True)
 
     if args.json:
         _write_json(args.json, recs)

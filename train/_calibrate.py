@@ -12,7 +12,19 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["calibrate_thresholds"]
+__all__ = ["best_outputs", "calibrate_thresholds"]
+
+
+def best_outputs(tf, vectors: np.ndarray, tool_index: np.ndarray, n_tools: int) -> np.ndarray:
+    """``(n_tools,)`` each tool's best predicted output of ``tf`` over its p-tools ``(K, 25)``
+    (``tool_index (K,)``; clipped to ``tf.output_bounds()`` where it has them; NaN for a tool
+    without p-tools): the statistic the thresholds are calibrated on."""
+    from sims_mjx._calibration import best_per_tool
+
+    raw = np.asarray(tf.predict_ptools(np.asarray(vectors, np.float64)), np.float64)
+    if hasattr(tf, "output_bounds"):
+        raw = np.clip(raw, *tf.output_bounds())
+    return best_per_tool(raw, np.asarray(tool_index), n_tools)
 
 
 def calibrate_thresholds(tf, vectors: np.ndarray, tool_index: np.ndarray, targets: np.ndarray
@@ -23,11 +35,8 @@ def calibrate_thresholds(tf, vectors: np.ndarray, tool_index: np.ndarray, target
     Returns ``(thresholds, accuracy, best (T,))``: the three thresholds, the tool-level
     accuracy they reach, and each tool's best predicted output.
     """
-    from sims_mjx._calibration import best_per_tool, fit_thresholds
+    from sims_mjx._calibration import fit_thresholds
 
-    raw = np.asarray(tf.predict_ptools(np.asarray(vectors, np.float64)), np.float64)
-    if hasattr(tf, "output_bounds"):
-        raw = np.clip(raw, *tf.output_bounds())
-    best = best_per_tool(raw, np.asarray(tool_index), len(targets))
+    best = best_outputs(tf, vectors, tool_index, len(targets))
     thr, acc = fit_thresholds(best, np.asarray(targets))
     return thr, acc, best
