@@ -36,11 +36,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _baseline import emit, log  # noqa: E402
 from sims_calibration import targets  # noqa: E402
-from vote_weights import toolweb_candidates, winner_index  # noqa: E402
+from vote_weights import task_scores, toolweb_candidates, winner_index  # noqa: E402
 
 from project import DEFAULT_WEIGHTS, TASK_NAMES, resolve_task_function  # noqa: E402
 from project import _metrics as metrics  # noqa: E402
-from project._project import _task_scores  # noqa: E402
 from sims_mjx import label_ptools  # noqa: E402
 
 
@@ -60,7 +59,7 @@ def main() -> None:
         target = targets(task, names, tool_ref, data)[0][use]
         V, pred = np.zeros((len(use), 25)), np.zeros(len(use))
         for k, i in enumerate(use):
-            raw, inside = _task_scores(name, tf, cands[i]["features"])
+            raw, inside = task_scores(name, tf, cands[i])
             j = winner_index(cands[i]["fit"], raw, inside, DEFAULT_WEIGHTS[1] / DEFAULT_WEIGHTS[0])
             V[k], pred[k] = cands[i]["features"][j, :25], raw[j]
         log(f"{task}: simulating {len(V)} winners")

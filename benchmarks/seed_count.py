@@ -29,11 +29,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _baseline import emit, log  # noqa: E402
 from sims_calibration import targets  # noqa: E402
-from vote_weights import paired_bootstrap, replay, toolweb_candidates  # noqa: E402
+from vote_weights import paired_bootstrap, replay, task_scores, toolweb_candidates  # noqa: E402
 
 from project import DEFAULT_WEIGHTS, TASK_NAMES, resolve_task_function  # noqa: E402
 from project import _metrics as metrics  # noqa: E402
-from project._project import _task_scores  # noqa: E402
 
 TASK_WEIGHTS = tuple(sorted({0.0, 0.25, 0.5, 1.0, DEFAULT_WEIGHTS[1]}))
 
@@ -64,7 +63,7 @@ def main() -> None:
         truth[task] = target[use][ok]
         rows = {}
         for n, (_, _, _, _, cands) in runs.items():
-            scored = {i: _task_scores(name, tf, c["features"]) for i, c in cands.items()}
+            scored = {i: task_scores(name, tf, c) for i, c in cands.items()}
             for w in TASK_WEIGHTS:
                 v, c = (x[ok] for x in replay(cands, scored, use, w, tf))
                 raw.setdefault((n, w), {})[task], cat.setdefault((n, w), {})[task] = v, c

@@ -8,6 +8,10 @@ tools with it and with the shipped model the way ``task_function_calibration.py`
 each tool's best predicted output over our extracted p-tools, thresholds fitted to the
 targets, accuracy and Spearman. ToolWeb only; the test scans are never used. Nothing is
 shipped: the new model is written to ``--model-dir`` for a person to compare and copy.
+``--log1p`` trains on ``log(1 + output)`` instead (outputs below 0 taken as 0; the scene's
+thresholds transformed the same way): for counts such as scooping's grains, most of them
+0, on which a GP of the raw counts fits a degenerate amplitude (measured 2026-12-24: its
+hyperparameters at their bounds and a holdout RMSE of 51 grains against the constant's 1.7).
 
     python benchmarks/sim_task_function.py --task rolling_dough --labels /tmp/ptool_labels \\
         --ptools /tmp/ours_ptools.npz --out benchmarks/results/sim_task_function_rolling_dough.json
@@ -31,6 +35,7 @@ from task_function_calibration import our_ptools  # noqa: E402
 from sims_mjx import label_ptools  # noqa: E402
 from sims_mjx.tasks import get_task  # noqa: E402
 from train import TaskFunction, calibrate_thresholds, train_task  # noqa: E402
+from train._dataset import thresholds_for  # noqa: E402
 
 
 def tool_level(tf, vectors: np.ndarray, tool: np.ndarray, target: np.ndarray) -> dict:
@@ -48,6 +53,7 @@ def main() -> None:
     ap.add_argument("--ptools", default="/tmp/ours_ptools.npz", help="cache of our extracted ToolWeb p-tools")
     ap.add_argument("--model-dir", default="/tmp/ptool_task_functions", help="where the new model is written")
     ap.add_argument("--chunk", type=int, default=128, help="labelling chunk size (part of the resume key)")
+    ap.add_argument("--log1p", action="store_true", help="train on log(1 + output) (counts)")
     ap.add_argument("--out", default=None, help="also write the JSON here")
     args = ap.parse_args()
     task = args.task
@@ -60,16 +66,24 @@ def main() -> None:
     allv = np.concatenate([V, Vo])
     out = np.concatenate([r_ref.output, r_own.output])
     failed = np.concatenate([r_ref.failed, r_own.failed])
+    thresholds = thresholds_for(task, "sim")
+    if args.log1p:
+        out, thresholds = np.log1p(np.maximum(out, 0.0)), tuple(float(np.log1p(max(t, 0.0))) for t in thresholds)
     row = {allv[i].tobytes(): i for i in range(len(allv))}
 
     def labeller(vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         idx = np.array([row[np.asarray(v, np.float64).tobytes()] for v in vectors])
         return out[idx], failed[idx]
 
-    res = train_task(task, labels="sim", labeller=labeller, vectors=allv, out_dir=args.model_dir, balance=False)
+    res = train_task(task, labels="sim", labeller=labeller, vectors=allv, out_dir=args.model_dir, balance=False,
+                     thresholds=thresholds)
+    if args.log1p:  # say what the outputs are, in the model itself
+        res.task_function.metadata["output"] = "log(1 + simulated output)"
+        res.task_function.save(res.path)
     target, source = targets(task, names, tool_ref, data)
     emit({
-        "benchmark": "sim_task_function", "task": task, "scene_version": int(getattr(get_task(task), "SCENE_VERSION", 1)),
+        "benchmark": "sim_task_function", "task": task, "log1p": bool(args.log1p),
+        "scene_version": int(getattr(get_task(task), "SCENE_VERSION", 1)),
         "target": source, "n_labelled": int(len(allv)), "n_failed": int(failed.sum()),
         "holdout": {"rmse": float(res.holdout_rmse), "accuracy": float(res.holdout_accuracy),
                     "baseline_accuracy": float(res.baseline_accuracy), "baseline_rmse": float(res.baseline_rmse)},

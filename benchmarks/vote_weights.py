@@ -40,7 +40,7 @@ from projection_calibration import toolweb_meshes  # noqa: E402
 from sims_calibration import reference, targets  # noqa: E402
 
 import ptool_jax as pt  # noqa: E402
-from project import DEFAULT_WEIGHTS, TASK_NAMES, resolve_task_function, score_candidates, vote  # noqa: E402
+from project import DEFAULT_WEIGHTS, TASK_NAMES, resolve_task_function, score_candidates, vote, voted_on  # noqa: E402
 from project import _metrics as metrics  # noqa: E402
 from project._project import _task_scores, _voted_on  # noqa: E402
 
@@ -49,7 +49,7 @@ TASK_WEIGHTS = tuple(sorted({0.0, 0.1, 0.25, 0.35, 0.5, 0.75, 1.0, 2.0, DEFAULT_
 
 def candidates(path: Path, mass: float, cache: Path, n_seeds: int,
                fit_config: pt.FitConfig = pt.FitConfig()) -> dict[str, np.ndarray]:
-    """``{"fit": (K,), "features": (K, 31)}`` of one mesh, from the cache when its key matches."""
+    """``{"fit": (K,), "features": (K, 31), "action_cap": (K,)}`` of one mesh, from the cache when its key matches."""
     settings = {"file": path.name, "mass": mass, "n_seeds": n_seeds, "seed": 0, "ptool": code_version(models=False),
                 "fit_config": repr(fit_config)}
     key = hashlib.sha256(json.dumps(settings).encode()).hexdigest()[:16]
@@ -57,12 +57,19 @@ def candidates(path: Path, mass: float, cache: Path, n_seeds: int,
     if f.is_file():
         d = np.load(f)
         if str(d["key"]) == key:
-            return {"fit": d["fit"], "features": d["features"]}
+            return {"fit": d["fit"], "features": d["features"], "action_cap": d["action_cap"]}
     s = score_candidates(path, [TASK_NAMES[0]], mass, n_seeds=n_seeds, fit_config=fit_config)
     tmp = cache / f"{path.stem}.tmp.npz"
-    np.savez_compressed(tmp, key=key, fit=s.fit, features=s.features)
+    np.savez_compressed(tmp, key=key, fit=s.fit, features=s.features, action_cap=s.action_cap)
     os.replace(tmp, f)
-    return {"fit": s.fit, "features": s.features}
+    return {"fit": s.fit, "features": s.features, "action_cap": s.action_cap}
+
+
+def task_scores(name: str, tf, c: dict) -> tuple[np.ndarray, np.ndarray]:
+    """``(raw (K,), voted on (K,) bool)`` of one tool's cached candidates :func:`candidates`
+    for a task, as projection votes (``project.voted_on``: the cavity rule included)."""
+    raw, inside = _task_scores(name, tf, c["features"])
+    return raw, voted_on(name, inside, c["action_cap"])
 
 
 def toolweb_tools(limit: int | None = None) -> tuple[list[str], np.ndarray, Path, list, np.ndarray, list[int]]:
@@ -107,7 +114,7 @@ def winner(fit: np.ndarray, raw: np.ndarray, inside: np.ndarray, w_task: float) 
 
 def replay(cands: dict, scored: dict, use: list[int], w_task: float, tf) -> tuple[np.ndarray, np.ndarray]:
     """``(raw (n,), category (n,))`` of the vote's winner of each tool in ``use`` at task
-    weight ``w_task`` (fit 1), from its candidates and their :func:`_task_scores` ``scored``."""
+    weight ``w_task`` (fit 1), from its candidates and their :func:`task_scores` ``scored``."""
     raw = np.array([winner(cands[i]["fit"], *scored[i], w_task) for i in use])
     return raw, np.asarray([tf.category(x) for x in raw])
 
@@ -156,7 +163,7 @@ def main() -> None:
         target, source = targets(task, names, tool_ref, data)
         t = target[use]
         ok = t > 0
-        scored = {i: _task_scores(name, tf, c["features"]) for i, c in cands.items()}
+        scored = {i: task_scores(name, tf, c) for i, c in cands.items()}
         rows = {}
         truth[task] = t[ok]
         for w in TASK_WEIGHTS:

@@ -9,6 +9,7 @@ from ._candidates import CandidateSet as CandidateSet, build_candidates as build
 from ._gradient import GradientConfig as GradientConfig, RefinedCandidates as RefinedCandidates, refine as refine
 from ._gradient import union_fit as union_fit
 from ._project import (
+    CAVITY_TASKS as CAVITY_TASKS,
     DEFAULT_WEIGHTS as DEFAULT_WEIGHTS,
     MODES as MODES,
     CandidateScores as CandidateScores,
@@ -18,6 +19,7 @@ from ._project import (
     project_tasks as project_tasks,
     score_candidates as score_candidates,
     vote as vote,
+    voted_on as voted_on,
 )
 from ._evaluate import evaluate as evaluate, find_labelled_tools as find_labelled_tools
 from ._dataset import project_dataset as project_dataset, result_to_dict as result_to_dict

@@ -1,6 +1,6 @@
 """Defaults shared by the API and the CLI (no heavy imports, so ``ptool --help`` stays fast)."""
 
-__all__ = ["DEFAULT_WEIGHTS", "GRADIENT_STEPS"]
+__all__ = ["CAVITY_TASKS", "DEFAULT_WEIGHTS", "GRADIENT_STEPS"]
 
 #: ``(w_fit, w_task)`` of the vote. The paper used (1, 1). Chosen on ToolWeb only
 #: (``benchmarks/vote_weights.py``: the 113 ToolWeb meshes projected, every candidate
@@ -17,3 +17,9 @@ DEFAULT_WEIGHTS = (1.0, 0.25)
 
 #: Adam steps of the gradient-guided refinement (``GradientConfig.steps``).
 GRADIENT_STEPS = 40
+
+#: Tasks whose action part must hold the material in a cavity. For these, projection does
+#: not vote for a candidate whose action part is a superparaboloid fitted to the convex cap
+#: of a solid (``ptool_jax.is_cap``, from the cloud's normals; a cloud without normals has
+#: no caps): a bottle's shoulder fits a superparaboloid as well as a bowl does.
+CAVITY_TASKS = ("scooping_grains",)

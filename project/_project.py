@@ -21,13 +21,13 @@ import ptool_jax as pt
 from ptool_jax._ptool import _ptool_arrays
 
 from ._candidates import CandidateSet, build_candidates
-from ._defaults import DEFAULT_WEIGHTS
+from ._defaults import CAVITY_TASKS, DEFAULT_WEIGHTS
 from ._gradient import GradientConfig, refine
 from ._seeding import SeedConfig, seed_regions
 from ._task_functions import TASK_NAMES, TaskFunctionLike, resolve_task_function
 
 __all__ = ["Alternative", "CandidateScores", "ProjectionResult", "project", "project_tasks", "score_candidates", "vote",
-           "DEFAULT_WEIGHTS", "MODES", "MAX_WORK_POINTS"]
+           "voted_on", "CAVITY_TASKS", "DEFAULT_WEIGHTS", "MODES", "MAX_WORK_POINTS"]
 
 MODES = ("random", "gradient")
 #: Clouds with more points are randomly subsampled to this many for seeding and scoring
@@ -86,13 +86,21 @@ def _check_inputs(cloud, mass, mode, weights, n_seeds, n_radii):
         raise ValueError(f"weights are (fit, task), non-negative and not both 0; got {weights!r}")
     if int(n_seeds) < 1 or int(n_radii) < 1:
         raise ValueError(f"need n_seeds >= 1 and n_radii >= 1, got {n_seeds}, {n_radii}")
+    normals = None
     if isinstance(cloud, pt.PointCloud):
         pts = pt.validate_points(cloud.points, path=cloud.path)
+        if not cloud.normals_estimated:  # estimated normals point the wrong way inside a cavity
+            normals = np.asarray(cloud.normals, np.float64)
+            if normals.shape != pts.shape:
+                raise ValueError(f"the cloud's normals have shape {normals.shape}, its points {pts.shape}")
     elif isinstance(cloud, (str, bytes)) or hasattr(cloud, "__fspath__"):
-        pts = pt.load_cloud(cloud, estimate_normals=False).points
+        loaded = pt.load_cloud(cloud, estimate_normals=False)  # the file's or faces' normals, else zero rows
+        pts, normals = loaded.points, loaded.normals
     else:
         pts = pt.validate_points(cloud)
-    return pts, m, w
+    if normals is not None and not np.any(normals):
+        normals = None
+    return pts, normals, m, w
 
 
 _PREDICT_BLOCK = 4096
@@ -217,14 +225,17 @@ class _Shared(NamedTuple):
     points: np.ndarray  # the input cloud
     work: np.ndarray  # the subsampled working cloud
     candidates: CandidateSet
+    caps: np.ndarray  # (M,) bool, seeded fits that are the closed cap of a solid (ptool_jax.is_cap)
     seconds: dict[str, float]
 
 
-def _prepare(points: np.ndarray, mass: float, seeds: SeedConfig, key: jax.Array, fit_config: pt.FitConfig,
-             max_pairs: int, progress: bool) -> _Shared:
+def _prepare(points: np.ndarray, normals: np.ndarray | None, mass: float, seeds: SeedConfig, key: jax.Array,
+             fit_config: pt.FitConfig, max_pairs: int, progress: bool) -> _Shared:
     k_sub, k_seed, k_fit, k_cand = jax.random.split(key, 4)
     rng = np.random.default_rng(np.asarray(jax.random.randint(k_sub, (2,), 0, 2**31 - 1)))
-    work = points if len(points) <= MAX_WORK_POINTS else points[rng.choice(len(points), MAX_WORK_POINTS, False)]
+    n = len(points)
+    keep = np.arange(n) if n <= MAX_WORK_POINTS else rng.choice(n, MAX_WORK_POINTS, False)
+    work = points[keep]
     if len(work) < seeds.min_points:
         raise pt.CloudError(f"the cloud has {len(work)} points; projection needs at least {seeds.min_points} "
                             "to plant seeds")
@@ -234,8 +245,36 @@ def _prepare(points: np.ndarray, mass: float, seeds: SeedConfig, key: jax.Array,
     fits = pt.fit_superquadrics([work[r] for r in regions], k_fit, fit_config, progress=progress)
     t1 = time.perf_counter()
     cands = build_candidates(work, regions, fits, mass, k_cand, max_pairs=max_pairs)
+    if normals is None:  # which side the material is on is unknown: no fit is taken for a cap
+        caps = np.zeros(len(regions), bool)
+    else:
+        wn = normals[keep]
+        caps = pt.is_cap(fits.sq.kind, pt.cavity_fractions(fits.sq, [work[r] for r in regions],
+                                                           [wn[r] for r in regions]))
     t2 = time.perf_counter()
-    return _Shared(points, work, cands, {"seed_and_fit": t1 - t0, "candidates": t2 - t1})
+    return _Shared(points, work, cands, caps, {"seed_and_fit": t1 - t0, "candidates": t2 - t1})
+
+
+def voted_on(task: str, in_domain: np.ndarray, action_cap: np.ndarray) -> np.ndarray:
+    """``(K,)`` bool: the candidates a task's vote is over, from which are in the task
+    function's domain and whose action part is the cap of a solid (both ``(K,)`` bool, as
+    :func:`score_candidates` gives them): the in-domain ones (all, when none is), less, for a
+    task of :data:`CAVITY_TASKS`, the caps (unless that leaves none)."""
+    inside = _voted_on(np.asarray(in_domain, bool))
+    if task in CAVITY_TASKS:
+        holds = inside & ~np.asarray(action_cap, bool)
+        if holds.any():
+            return holds
+    return inside
+
+
+def _vote_mask(name: str, tf: TaskFunctionLike, shared: _Shared) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(raw (K,), voted on (K,) bool, n_in_domain)`` of one task: the task function's
+    outputs, the candidates the vote is over (:func:`voted_on`) and how many are in its domain."""
+    c = shared.candidates
+    raw, inside = _task_scores(name, tf, c.features)
+    # reported as is: 0 means the vote is over extrapolations
+    return raw, voted_on(name, inside, shared.caps[c.action]), int(inside.sum())
 
 
 def _assess(shared: _Shared, task: str | TaskFunctionLike, mass: float, weights: tuple[float, float], mode: str,
@@ -243,9 +282,7 @@ def _assess(shared: _Shared, task: str | TaskFunctionLike, mass: float, weights:
     name, tf = resolve_task_function(task)
     c = shared.candidates
     t0 = time.perf_counter()
-    raw, inside = _task_scores(name, tf, c.features)
-    n_in_domain = int(inside.sum())  # reported as is: 0 means the vote below is over extrapolations
-    inside = _voted_on(inside)
+    raw, inside, n_in_domain = _vote_mask(name, tf, shared)
     votes = np.full(len(raw), -np.inf)
     votes[inside] = vote(c.fit[inside], raw[inside], weights)
     order = np.argsort(-votes, kind="stable")
@@ -297,15 +334,15 @@ def _assess(shared: _Shared, task: str | TaskFunctionLike, mass: float, weights:
     )
 
 
-def _setup(points, tasks, mass, n_seeds, n_radii, seed, fit_config, max_pairs, progress):
+def _setup(points, normals, tasks, mass, n_seeds, n_radii, seed, fit_config, max_pairs, progress):
     """Resolved task functions, the shared seeding and fitting, and the tasks' key (one
     derivation from ``seed`` for :func:`project_tasks` and :func:`score_candidates`)."""
     resolved = [resolve_task_function(t) for t in tasks]  # fail fast on a bad task name
     if not resolved:
         raise ValueError("no task given")
     k_prep, k_task = jax.random.split(jax.random.key(int(seed)))
-    shared = _prepare(points, mass, SeedConfig(n_seeds=int(n_seeds), n_radii=int(n_radii)), k_prep, fit_config,
-                      max_pairs, progress)
+    shared = _prepare(points, normals, mass, SeedConfig(n_seeds=int(n_seeds), n_radii=int(n_radii)), k_prep,
+                      fit_config, max_pairs, progress)
     return resolved, shared, k_task
 
 
@@ -315,8 +352,9 @@ def project_tasks(cloud, tasks: Sequence[str | TaskFunctionLike], mass: float, *
                   fit_config: pt.FitConfig = pt.FitConfig(), gradient: GradientConfig = GradientConfig(),
                   progress: bool = False) -> list[ProjectionResult]:
     """Assess one tool for several tasks, seeding and fitting it once. See :func:`project`."""
-    points, m, w = _check_inputs(cloud, mass, mode, weights, n_seeds, n_radii)
-    resolved, shared, k_task = _setup(points, tasks, m, n_seeds, n_radii, seed, fit_config, max_pairs, progress)
+    points, normals, m, w = _check_inputs(cloud, mass, mode, weights, n_seeds, n_radii)
+    resolved, shared, k_task = _setup(points, normals, tasks, m, n_seeds, n_radii, seed, fit_config, max_pairs,
+                                      progress)
     return [_assess(shared, tf, m, w, mode, jax.random.fold_in(k_task, i), top_k, gradient)
             for i, (_, tf) in enumerate(resolved)]
 
@@ -328,7 +366,12 @@ def project(cloud, task: str | TaskFunctionLike, mass: float, n_seeds: int = 20,
 
     Args:
       cloud: ``(N, 3)`` points in metres (cloud frame), a :class:`ptool_jax.PointCloud`
-        or a path to a cloud/mesh file. No segmentation needed.
+        or a path to a cloud/mesh file. No segmentation needed. The normals of a
+        PointCloud, or of a file (its own or its faces'), tell a bowl from the convex cap
+        of a solid: a task of :data:`CAVITY_TASKS` (scooping) does not vote for a candidate
+        whose action part is a cap (``ptool_jax.is_cap``). Bare points, and normals that
+        were all estimated from the points (``PointCloud.normals_estimated``), do not say
+        which side is out, so no candidate is taken for a cap.
       task: a task name (``hammering_nail``, ``lifting_pancake``, ``rolling_dough``,
         ``cutting_lasagna``, ``scooping_grains``: loads the shipped task function) or a
         task-function object (``predict``, ``category``).
@@ -359,7 +402,8 @@ class CandidateScores(NamedTuple):
     grasp: np.ndarray  # (K,) int, seeded SQ of the grasp part
     action: np.ndarray  # (K,) int, seeded SQ of the action part (== grasp: single part)
     raw: dict[str, np.ndarray]  # task -> (K,) task output, clipped to the output bounds
-    in_domain: dict[str, np.ndarray]  # task -> (K,) bool, candidates voted on (all, if none is)
+    in_domain: dict[str, np.ndarray]  # task -> (K,) bool, candidates voted on (voted_on)
+    action_cap: np.ndarray  # (K,) bool, action part the cap of a solid (not voted on for CAVITY_TASKS)
 
 
 def score_candidates(cloud, tasks: Sequence[str | TaskFunctionLike], mass: float, *, n_seeds: int = 20,
@@ -368,11 +412,11 @@ def score_candidates(cloud, tasks: Sequence[str | TaskFunctionLike], mass: float
     """All candidates that :func:`project_tasks` votes on, before the vote (same seed, same
     candidates): for studies of the vote itself, e.g. its weights
     (``benchmarks/vote_weights.py``). Arguments as for :func:`project`."""
-    points, m, _ = _check_inputs(cloud, mass, "random", DEFAULT_WEIGHTS, n_seeds, n_radii)
-    resolved, shared, _ = _setup(points, tasks, m, n_seeds, n_radii, seed, fit_config, max_pairs, progress)
+    points, normals, m, _ = _check_inputs(cloud, mass, "random", DEFAULT_WEIGHTS, n_seeds, n_radii)
+    resolved, shared, _ = _setup(points, normals, tasks, m, n_seeds, n_radii, seed, fit_config, max_pairs,
+                                 progress)
     c = shared.candidates
     raw, dom = {}, {}
     for name, tf in resolved:
-        raw[name], inside = _task_scores(name, tf, c.features)
-        dom[name] = _voted_on(inside)
-    return CandidateScores(c.vectors, c.features, c.fit, c.grasp, c.action, raw, dom)
+        raw[name], dom[name], _ = _vote_mask(name, tf, shared)
+    return CandidateScores(c.vectors, c.features, c.fit, c.grasp, c.action, raw, dom, shared.caps[c.action])

@@ -98,13 +98,14 @@ _PARTIAL_HELP = ("fit the seeded clouds with ptool_jax.PARTIAL_VIEW, for single-
                  "1.6x slower: docs/RESULTS.md)")
 
 
-def _run_tasks(points, tasks, mass, args, label: str):
+def _run_tasks(points, tasks, mass, args, label: str, cloud=None):
+    """Project ``points`` (or ``cloud``, a PointCloud of them whose normals projection may use)."""
     from . import project_tasks
 
     t0 = time.perf_counter()
-    res = project_tasks(points, tasks, mass, n_seeds=args.seeds, mode=args.mode, seed=args.seed,
-                        weights=args.weights, fit_config=_fit_config(args), progress=sys.stderr.isatty(),
-                        **_gradient_kw(args))
+    res = project_tasks(points if cloud is None else cloud, tasks, mass, n_seeds=args.seeds, mode=args.mode,
+                        seed=args.seed, weights=args.weights, fit_config=_fit_config(args),
+                        progress=sys.stderr.isatty(), **_gradient_kw(args))
     for r in res:
         _print_result(r, len(points))
     print(f"{label}: {len(tasks)} task(s) in {time.perf_counter() - t0:.1f} s "
@@ -131,7 +132,7 @@ def _cmd_assess(args) -> int:
     import ptool_jax as pt
 
     cloud = pt.load_cloud(args.cloud, units=args.units, estimate_normals=False)
-    res = _run_tasks(cloud.points, args.task, args.mass, args, Path(args.cloud).name)
+    res = _run_tasks(cloud.points, args.task, args.mass, args, Path(args.cloud).name, cloud=cloud)
     _write_outputs(cloud.points, res, args, Path(args.cloud).name)
     return 0
 

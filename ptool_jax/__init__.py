@@ -9,6 +9,12 @@ import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
 
+from ._cavity import (  # noqa: E402
+    CAP_BELOW as CAP_BELOW,
+    cavity_fraction as cavity_fraction,
+    cavity_fractions as cavity_fractions,
+    is_cap as is_cap,
+)
 from ._deform import bend as bend, taper as taper, unbend as unbend, untaper as untaper  # noqa: E402
 from ._fit import (  # noqa: E402
     ANY_VIEW as ANY_VIEW,

@@ -61,6 +61,9 @@ class PointCloud(NamedTuple):
     segments: np.ndarray | None  # (N,) int64 segment id per point, None when the file has none
     faces: np.ndarray | None  # (F, 3) int64 vertex indices, or None
     path: str | None  # the file it came from, None for in-memory data
+    # True when the file had no normal information at all and every normal was estimated from
+    # the points (pointed away from the main axis: wrong inside a concavity such as a bowl)
+    normals_estimated: bool = False
 
 
 class CloudError(ValueError):
@@ -626,8 +629,9 @@ def _reconcile_with_faces(
 
 def _finish_normals(
     points: np.ndarray, normals: np.ndarray | None, faces: np.ndarray | None, estimate: bool
-) -> np.ndarray:
-    """Unit normals from the file / faces / points; see :func:`load_cloud`."""
+) -> tuple[np.ndarray, bool]:
+    """``(unit normals from the file / faces / points, whether all were estimated)``; see
+    :func:`load_cloud`."""
     face_n = _face_vertex_normals(points, faces) if faces is not None and len(faces) else None
     if normals is not None:
         normals, valid = _unit_rows(np.asarray(normals, dtype=np.float64))
@@ -638,14 +642,14 @@ def _finish_normals(
     else:
         normals, valid = np.zeros_like(points), np.zeros(len(points), dtype=bool)
     if valid.all() or not estimate:
-        return normals
+        return normals, False
     if not valid.any():
-        return _oriented_pca_normals(points)
+        return _oriented_pca_normals(points), True
     miss = ~valid
     est = _pca_normals(points)[miss]
     out = normals.copy()
     out[miss] = _orient_by_neighbours(points[miss], est, points[valid], normals[valid])
-    return out
+    return out, False
 
 
 # --------------------------------------------------------------------------------------
@@ -718,8 +722,8 @@ def load_cloud(
             UnitsWarning,
             stacklevel=2,
         )
-    normals = _finish_normals(points, normals, faces, estimate_normals)
-    return PointCloud(points, normals, segments, faces, p)
+    normals, estimated = _finish_normals(points, normals, faces, estimate_normals)
+    return PointCloud(points, normals, segments, faces, p, estimated)
 
 
 def load_segments(path: str | os.PathLike, **kw: Any) -> list[tuple[int, np.ndarray, np.ndarray]]:

@@ -213,8 +213,11 @@ def test_roundtrip_ply_without_faces_or_normals(tmp_path: Path) -> None:
     cos = np.einsum("ij,ij->i", c.normals, nrm)
     assert np.median(np.abs(cos)) > 0.95  # PCA normals follow the surface
     assert np.mean(cos > 0) > 0.9  # and point outwards
+    assert c.normals_estimated  # ... by a guess that is wrong inside cavities: projection ignores them
     raw = load_cloud(f, estimate_normals=False)
     np.testing.assert_array_equal(raw.normals, 0.0)
+    assert not raw.normals_estimated
+    assert not load_cloud(write_ply(tmp_path / "n.ply", pts, normals=nrm)).normals_estimated
 
 
 def test_roundtrip_xyz(tmp_path: Path) -> None:

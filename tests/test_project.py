@@ -219,6 +219,49 @@ def test_score_candidates_are_what_project_votes_on(hammer, result):
     assert np.all(np.diff(fits) >= 0)  # ... paid for with a worse fit
 
 
+class ScoopTask(ReachTask):
+    """A stand-in scooping task function: wants a superparaboloid action part (the feature
+    layout's action ``t``, -1) above all, then reach."""
+
+    task = "scooping_grains"
+
+    def predict(self, f):
+        f = jnp.asarray(f)
+        return 10.0 * (f[..., 17] < -0.5) + super().predict(f)
+
+
+DOME = pt.Superquadric.create(scale=(0.03, 0.03, 0.04), shape=(1.0, 1.0), euler_zyz=(0.0, np.pi, 0.0),
+                              centre=(0.0, 0.0, 0.16), kind=pt.SUPERPARABOLOID)
+
+
+def test_scooping_does_not_vote_for_the_cap_of_a_solid():
+    """A handle ending in a superparaboloid dome. With the solid's outward normals the dome
+    is a cap: the scooping vote leaves out the candidates whose action part is a cap (all of
+    them superparaboloids), and the winner is not one of them. With the dome's normals flipped
+    (the inner wall of a bowl) fewer are left out (the caps fitted to the handle's end) and the
+    winner is the superparaboloid the task wants; without normals, or with normals the loader
+    estimated, none is. Other tasks vote on every candidate."""
+    k1, k2 = jax.random.split(jax.random.key(5))
+    h, d = pt.sample_surface(HANDLE, k1, 800), pt.sample_surface(DOME, k2, 800)
+    pts = np.concatenate([np.asarray(h.points), np.asarray(d.points)])
+    solid = np.concatenate([np.asarray(h.normals), np.asarray(d.normals)])
+    bowl = np.concatenate([np.asarray(h.normals), -np.asarray(d.normals)])
+    clouds = {"points": pts, "solid": pt.PointCloud(pts, solid, None, None, None),
+              "bowl": pt.PointCloud(pts, bowl, None, None, None),
+              "estimated": pt.PointCloud(pts, solid, None, None, None, normals_estimated=True)}
+    s = {k: project.score_candidates(c, [ScoopTask(), ReachTask()], 0.5, seed=0, **SMALL) for k, c in clouds.items()}
+    dropped = {k: ~v.in_domain["scooping_grains"] for k, v in s.items()}
+    assert not dropped["points"].any() and not dropped["estimated"].any()
+    assert all(v.in_domain["hammering_nail"].all() for v in s.values())
+    assert np.all(dropped["bowl"] <= dropped["solid"]) and dropped["solid"].sum() > dropped["bowl"].sum()
+    assert np.all(s["solid"].vectors[dropped["solid"], 17] == -1.0)
+    np.testing.assert_array_equal(s["solid"].raw["scooping_grains"], s["points"].raw["scooping_grains"])
+    r = {k: project.project(c, ScoopTask(), 0.5, seed=0, **SMALL) for k, c in clouds.items() if k != "estimated"}
+    assert r["points"].vector[17] == -1.0 and r["bowl"].vector[17] == -1.0
+    won = np.flatnonzero(np.all(np.abs(s["solid"].vectors - r["solid"].vector) < 1e-9, axis=1))
+    assert len(won) and not dropped["solid"][won].any()
+
+
 def test_gradient_mode_never_lowers_the_vote(hammer, result):
     pts, _ = hammer
     g = project.project(pts, ReachTask(), 0.5, seed=0, mode="gradient",

@@ -1,0 +1,165 @@
+"""Scooping with and without the cavity rule, for the shipped and other scooping models, on ToolWeb (JSON).
+
+Why: a superparaboloid fitted to a bowl and one fitted to the convex end of a solid (a
+bottle's shoulder, a rolling pin's end) can have the same parameters, and the scooping
+scene renders every superparaboloid action part as an open shell, so a solid's cap
+"holds" grains. Projection now leaves out of the scooping vote the candidates whose
+action part is such a cap (``ptool_jax.is_cap``, from the cloud's outward normals;
+``project.CAVITY_TASKS``). This benchmark projects the 113 ToolWeb meshes once (defaults,
+20 seeds, seed 0; ``project.score_candidates``, cached under ``--cache``), then replays the
+vote per scooping model with the rule off and on: the winner's category under the
+model's thresholds against the human labels (accuracy, balanced accuracy, Metric 1,
+Spearman of the raw output, the categories called), with paired-bootstrap 95% intervals
+over the tools against ``--baseline`` (default the shipped model) without the rule.
+``--model NAME=PATH`` adds another model (e.g. one trained by ``sim_task_function.py``); its
+thresholds are calibrated the shipped way (each ToolWeb tool's best predicted output over
+ptool's own extracted p-tools, ``train.calibrate_thresholds``) unless the file says they were
+(``threshold_calibration`` in its metadata, as ``task_function_calibration.py --write`` does).
+``--dev DIR ...`` (folders with ``clouds/`` and ``labels_scooping_grains.csv``) reports the
+same on those sets: never used for a choice.
+
+    python benchmarks/cavity_rule.py --model sim=/tmp/scoop_model/scooping_grains.npz \\
+        --out benchmarks/results/cavity_rule.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _baseline import code_version, emit, log  # noqa: E402
+from sims_calibration import targets  # noqa: E402
+from task_function_calibration import our_ptools  # noqa: E402
+from vote_weights import paired_bootstrap, toolweb_tools  # noqa: E402
+
+import ptool_jax as pt  # noqa: E402
+from project import DEFAULT_WEIGHTS, score_candidates, vote, voted_on  # noqa: E402
+from project import _metrics as metrics  # noqa: E402
+from project._project import _task_scores  # noqa: E402
+from train import TaskFunction, calibrate_thresholds  # noqa: E402
+from train._task_function import categorise  # noqa: E402
+
+TASK = "scooping_grains"
+MEASURES = ("accuracy", "balanced_accuracy", "metric1")
+
+
+def candidates(path: Path, mass: float, cache: Path) -> dict[str, np.ndarray]:
+    """``{"fit", "features", "action_cap"}`` of one cloud's candidates, from the cache when its key matches."""
+    settings = {"file": str(path), "mass": mass, "seed": 0, "ptool": code_version(models=False)}
+    key = hashlib.sha256(json.dumps(settings).encode()).hexdigest()[:16]
+    f = cache / f"{path.stem}.npz"
+    if f.is_file():
+        d = np.load(f)
+        if str(d["key"]) == key:
+            return {k: d[k] for k in ("fit", "features", "action_cap")}
+    s = score_candidates(path, [TASK], mass)
+    tmp = cache / f"{path.stem}.tmp.npz"
+    np.savez_compressed(tmp, key=key, fit=s.fit, features=s.features, action_cap=s.action_cap)
+    os.replace(tmp, f)
+    return {"fit": s.fit, "features": s.features, "action_cap": s.action_cap}
+
+
+def winner(tf, c: dict, rule: bool) -> float:
+    """The raw output of the vote's winner (the projection's vote, replayed)."""
+    raw, inside = _task_scores(TASK, tf, c["features"])
+    inside = voted_on(TASK, inside, c["action_cap"] if rule else np.zeros_like(c["action_cap"]))
+    v = np.full(len(raw), -np.inf)
+    v[inside] = vote(c["fit"][inside], raw[inside], DEFAULT_WEIGHTS)
+    return float(raw[int(np.argmax(v))])
+
+
+def measures(raw: np.ndarray, cat: np.ndarray, truth: np.ndarray) -> dict:
+    out = {m: getattr(metrics, m)(cat, truth) for m in MEASURES}
+    out["spearman"] = metrics.spearman(raw, truth)
+    out["called"] = np.bincount(cat, minlength=5)[1:].tolist()
+    return out
+
+
+def dev_items(folder: Path) -> list[tuple[str, Path, float, int]]:
+    """``(tool, cloud path, mass kg, label)`` of a dev folder's scooping labels."""
+    files = sorted((folder / "clouds").iterdir())
+    out = []
+    for r in pt.load_labels(folder / f"labels_{TASK}.csv"):
+        hit = pt.match_label_name(r["name"], [f.name for f in files])
+        if hit is None:
+            raise SystemExit(f"{folder}: no cloud for labelled tool {r['name']!r}")
+        out.append((r["name"], folder / "clouds" / hit, float(r["mass_kg"]), int(r["score"])))
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--model", action="append", default=[], help="NAME=PATH of another scooping model (.npz)")
+    ap.add_argument("--cache", default="/tmp/ptool_cavity_rule", help="folder of the cached candidates")
+    ap.add_argument("--ptools", default="/tmp/ours_ptools.npz", help="cache of our extracted ToolWeb p-tools")
+    ap.add_argument("--dev", nargs="*", default=[], help="dev folders to report on (never used for a choice)")
+    ap.add_argument("--baseline", default="shipped", help="the model the others are compared with (rule off)")
+    ap.add_argument("--draws", type=int, default=2000, help="bootstrap draws")
+    ap.add_argument("--out", default=None, help="also write the JSON here")
+    args = ap.parse_args()
+    names, tool_ref, data, meshes, masses, use = toolweb_tools()
+    target, source = targets(TASK, names, tool_ref, data)
+    models = {"shipped": (TaskFunction.load(TASK), {})}
+    if args.model:
+        Vo, tool_o = our_ptools(args.ptools, names, masses)
+        for spec in args.model:
+            name, _, path = spec.partition("=")
+            tf = TaskFunction.load(path)
+            calibrated = "threshold_calibration" in tf.metadata
+            if not calibrated:
+                thr, _, _ = calibrate_thresholds(tf, Vo, tool_o, target)
+                tf.thresholds = np.asarray(thr, np.float64)
+            models[name] = (tf, {"path": path, "thresholds_calibrated_here": not calibrated})
+    for tf, meta in models.values():
+        meta.update({"thresholds": np.asarray(tf.thresholds).tolist(), "label_source": tf.metadata.get("label_source"),
+                     "output": tf.metadata.get("output"), "kept": np.asarray(tf.kept).tolist()})
+    sets = {"toolweb": [(names[i], meshes[i], float(masses[i]), int(target[i])) for i in use if target[i] > 0]}
+    for d in args.dev:
+        sets[Path(d).name] = dev_items(Path(d))
+    if args.baseline not in models:
+        raise SystemExit(f"--baseline {args.baseline!r} is none of the models {sorted(models)}")
+    res = {"benchmark": "cavity_rule", "task": TASK, "target": source, "weights": list(DEFAULT_WEIGHTS),
+           "cap_below": pt.CAP_BELOW, "models": {k: v[1] for k, v in models.items()}, "baseline": args.baseline,
+           "sets": {}}
+    for set_name, items in sets.items():
+        cache = Path(args.cache) / set_name
+        cache.mkdir(parents=True, exist_ok=True)
+        log(f"{set_name}: candidates of {len(items)} clouds")
+        cands = [candidates(Path(p), m, cache) for _, p, m, _ in items]
+        truth = np.array([t for *_, t in items])
+        caps = [int(c["action_cap"].sum()) for c in cands]
+        out = {"n_tools": len(items), "tools_with_caps": int(np.sum(np.array(caps) > 0)),
+               "caps_per_tool_median": float(np.median(caps)), "configs": {}}
+        cats = {}
+        for name, (tf, _) in models.items():
+            for rule in (False, True):
+                raw = np.array([winner(tf, c, rule) for c in cands])
+                cat = categorise(raw, tf.thresholds)
+                key = f"{name}{'+rule' if rule else ''}"
+                cats[key] = cat
+                out["configs"][key] = measures(raw, cat, truth)
+                out["configs"][key]["categories"] = {t: int(k) for (t, *_), k in zip(items, cat)}
+        if set_name == "toolweb":
+            for key in cats:
+                if key != args.baseline:
+                    out["configs"][key][f"vs_{args.baseline}"] = {
+                        m: paired_bootstrap(getattr(metrics, m), {TASK: cats[args.baseline]}, {TASK: cats[key]},
+                                            {TASK: truth}, args.draws) for m in MEASURES}
+        out["truth"] = {t: int(k) for (t, *_), k in zip(items, truth)}
+        res["sets"][set_name] = out
+        for key, v in out["configs"].items():
+            rho = v["spearman"] if v["spearman"] is None else round(v["spearman"], 3)
+            log(f"  {key:16s} " + " ".join(f"{m} {v[m]:.3f}" for m in MEASURES)
+                + f" spearman {rho} called {v['called']}")
+    emit(res, args.out)
+
+
+if __name__ == "__main__":
+    main()
