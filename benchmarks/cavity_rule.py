@@ -6,7 +6,7 @@ scene renders every superparaboloid action part as an open shell, so a solid's c
 "holds" grains. Projection now leaves out of the scooping vote the candidates whose
 action part is such a cap (``ptool_jax.is_cap``, from the cloud's outward normals;
 ``project.CAVITY_TASKS``). This benchmark projects the 113 ToolWeb meshes once (defaults,
-20 seeds, seed 0; ``project.score_candidates``, cached under ``--cache``), then replays the
+20 seeds, ``--seed`` 0; ``project.score_candidates``, cached under ``--cache``), then replays the
 vote per scooping model with the rule off and on: the winner's category under the
 model's thresholds against the human labels (accuracy, balanced accuracy, Metric 1,
 Spearman of the raw output, the categories called), with paired-bootstrap 95% intervals
@@ -50,16 +50,16 @@ TASK = "scooping_grains"
 MEASURES = ("accuracy", "balanced_accuracy", "metric1")
 
 
-def candidates(path: Path, mass: float, cache: Path) -> dict[str, np.ndarray]:
+def candidates(path: Path, mass: float, cache: Path, seed: int = 0) -> dict[str, np.ndarray]:
     """``{"fit", "features", "action_cap"}`` of one cloud's candidates, from the cache when its key matches."""
-    settings = {"file": str(path), "mass": mass, "seed": 0, "ptool": code_version(models=False)}
+    settings = {"file": str(path), "mass": mass, "seed": seed, "ptool": code_version(models=False)}
     key = hashlib.sha256(json.dumps(settings).encode()).hexdigest()[:16]
     f = cache / f"{path.stem}.npz"
     if f.is_file():
         d = np.load(f)
         if str(d["key"]) == key:
             return {k: d[k] for k in ("fit", "features", "action_cap")}
-    s = score_candidates(path, [TASK], mass)
+    s = score_candidates(path, [TASK], mass, seed=seed)
     tmp = cache / f"{path.stem}.tmp.npz"
     np.savez_compressed(tmp, key=key, fit=s.fit, features=s.features, action_cap=s.action_cap)
     os.replace(tmp, f)
@@ -100,6 +100,7 @@ def main() -> None:
     ap.add_argument("--cache", default="/tmp/ptool_cavity_rule", help="folder of the cached candidates")
     ap.add_argument("--ptools", default="/tmp/ours_ptools.npz", help="cache of our extracted ToolWeb p-tools")
     ap.add_argument("--dev", nargs="*", default=[], help="dev folders to report on (never used for a choice)")
+    ap.add_argument("--seed", type=int, default=0, help="projection seed")
     ap.add_argument("--baseline", default="shipped", help="the model the others are compared with (rule off)")
     ap.add_argument("--draws", type=int, default=2000, help="bootstrap draws")
     ap.add_argument("--out", default=None, help="also write the JSON here")
@@ -126,13 +127,13 @@ def main() -> None:
     if args.baseline not in models:
         raise SystemExit(f"--baseline {args.baseline!r} is none of the models {sorted(models)}")
     res = {"benchmark": "cavity_rule", "task": TASK, "target": source, "weights": list(DEFAULT_WEIGHTS),
-           "cap_below": pt.CAP_BELOW, "models": {k: v[1] for k, v in models.items()}, "baseline": args.baseline,
-           "sets": {}}
+           "cap_below": pt.CAP_BELOW, "seed": args.seed, "models": {k: v[1] for k, v in models.items()},
+           "baseline": args.baseline, "sets": {}}
     for set_name, items in sets.items():
-        cache = Path(args.cache) / set_name
+        cache = Path(args.cache) / (set_name if args.seed == 0 else f"{set_name}_seed{args.seed}")
         cache.mkdir(parents=True, exist_ok=True)
         log(f"{set_name}: candidates of {len(items)} clouds")
-        cands = [candidates(Path(p), m, cache) for _, p, m, _ in items]
+        cands = [candidates(Path(p), m, cache, args.seed) for _, p, m, _ in items]
         truth = np.array([t for *_, t in items])
         caps = [int(c["action_cap"].sum()) for c in cands]
         out = {"n_tools": len(items), "tools_with_caps": int(np.sum(np.array(caps) > 0)),

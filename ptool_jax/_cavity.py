@@ -11,13 +11,12 @@ of opposite ones.
 
 Measured on the 59 superparaboloid fits among the segments of ptool's extraction of the
 ToolWeb meshes (face normals, 2026-12-24): bowls, ladles, mugs, spoon and tablespoon heads,
-frying pans and plates 0.21-1.0 (median 0.48); bottles, rolling-pin ends, knives,
-chopsticks and the ends of spoon handles 0.0-0.11; none in between. :data:`CAP_BELOW` = 0.15.
+frying pans and plates 0.23-1.0 (median 0.48), and a pencil's tip (a cap, missed) 0.21;
+bottles, rolling-pin ends, knives, chopsticks and the ends of spoon handles 0.0-0.11; none
+in between. :data:`CAP_BELOW` = 0.15.
 """
 
 from __future__ import annotations
-
-from functools import partial
 
 import jax
 import jax.numpy as jnp

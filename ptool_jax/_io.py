@@ -673,7 +673,8 @@ def load_cloud(
     metres is over 5 m across. With ``colour_segments`` a PLY without a segment property but
     with a few flat vertex colours (the colour-coded ToolWeb meshes) gets one segment per
     colour (red=0, green=1, blue=2, other colours after). Normals: see module docstring; with
-    ``estimate_normals=False`` missing normals are left as zero rows.
+    ``estimate_normals=False`` missing normals are left as zero rows. ``normals_estimated`` is
+    True when the file had no normals and no faces, so that every normal was estimated.
     """
     p = os.fspath(path)
     if units not in ("m", "mm"):
