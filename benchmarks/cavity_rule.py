@@ -25,54 +25,34 @@ same on those sets: never used for a choice.
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _baseline import code_version, emit, log  # noqa: E402
+from _baseline import emit, log  # noqa: E402
 from sims_calibration import targets  # noqa: E402
 from task_function_calibration import our_ptools  # noqa: E402
-from vote_weights import paired_bootstrap, toolweb_tools  # noqa: E402
+from vote_weights import candidates, paired_bootstrap, toolweb_tools, winner  # noqa: E402
 
 import ptool_jax as pt  # noqa: E402
-from project import DEFAULT_WEIGHTS, score_candidates, vote, voted_on  # noqa: E402
+from project import DEFAULT_WEIGHTS, voted_on  # noqa: E402
 from project import _metrics as metrics  # noqa: E402
 from project._project import _task_scores  # noqa: E402
 from train import TaskFunction, calibrate_thresholds  # noqa: E402
 from train._task_function import categorise  # noqa: E402
 
 TASK = "scooping_grains"
+N_SEEDS = 20
 MEASURES = ("accuracy", "balanced_accuracy", "metric1")
 
 
-def candidates(path: Path, mass: float, cache: Path, seed: int = 0) -> dict[str, np.ndarray]:
-    """``{"fit", "features", "action_cap"}`` of one cloud's candidates, from the cache when its key matches."""
-    settings = {"file": str(path), "mass": mass, "seed": seed, "ptool": code_version(models=False)}
-    key = hashlib.sha256(json.dumps(settings).encode()).hexdigest()[:16]
-    f = cache / f"{path.stem}.npz"
-    if f.is_file():
-        d = np.load(f)
-        if str(d["key"]) == key:
-            return {k: d[k] for k in ("fit", "features", "action_cap")}
-    s = score_candidates(path, [TASK], mass, seed=seed)
-    tmp = cache / f"{path.stem}.tmp.npz"
-    np.savez_compressed(tmp, key=key, fit=s.fit, features=s.features, action_cap=s.action_cap)
-    os.replace(tmp, f)
-    return {"fit": s.fit, "features": s.features, "action_cap": s.action_cap}
-
-
-def winner(tf, c: dict, rule: bool) -> float:
-    """The raw output of the vote's winner (the projection's vote, replayed)."""
+def winner_output(tf, c: dict, rule: bool) -> float:
+    """The raw output of the vote's winner (the projection's vote, replayed), the rule on or off."""
     raw, inside = _task_scores(TASK, tf, c["features"])
     inside = voted_on(TASK, inside, c["action_cap"] if rule else np.zeros_like(c["action_cap"]))
-    v = np.full(len(raw), -np.inf)
-    v[inside] = vote(c["fit"][inside], raw[inside], DEFAULT_WEIGHTS)
-    return float(raw[int(np.argmax(v))])
+    return winner(c["fit"], raw, inside, DEFAULT_WEIGHTS[1] / DEFAULT_WEIGHTS[0])
 
 
 def measures(raw: np.ndarray, cat: np.ndarray, truth: np.ndarray) -> dict:
@@ -133,7 +113,7 @@ def main() -> None:
         cache = Path(args.cache) / (set_name if args.seed == 0 else f"{set_name}_seed{args.seed}")
         cache.mkdir(parents=True, exist_ok=True)
         log(f"{set_name}: candidates of {len(items)} clouds")
-        cands = [candidates(Path(p), m, cache, args.seed) for _, p, m, _ in items]
+        cands = [candidates(Path(p), m, cache, N_SEEDS, seed=args.seed) for _, p, m, _ in items]
         truth = np.array([t for *_, t in items])
         caps = [int(c["action_cap"].sum()) for c in cands]
         out = {"n_tools": len(items), "tools_with_caps": int(np.sum(np.array(caps) > 0)),
@@ -141,7 +121,7 @@ def main() -> None:
         cats = {}
         for name, (tf, _) in models.items():
             for rule in (False, True):
-                raw = np.array([winner(tf, c, rule) for c in cands])
+                raw = np.array([winner_output(tf, c, rule) for c in cands])
                 cat = categorise(raw, tf.thresholds)
                 key = f"{name}{'+rule' if rule else ''}"
                 cats[key] = cat

@@ -48,9 +48,10 @@ TASK_WEIGHTS = tuple(sorted({0.0, 0.1, 0.25, 0.35, 0.5, 0.75, 1.0, 2.0, DEFAULT_
 
 
 def candidates(path: Path, mass: float, cache: Path, n_seeds: int,
-               fit_config: pt.FitConfig = pt.FitConfig()) -> dict[str, np.ndarray]:
-    """``{"fit": (K,), "features": (K, 31), "action_cap": (K,)}`` of one mesh, from the cache when its key matches."""
-    settings = {"file": path.name, "mass": mass, "n_seeds": n_seeds, "seed": 0, "ptool": code_version(models=False),
+               fit_config: pt.FitConfig = pt.FitConfig(), seed: int = 0) -> dict[str, np.ndarray]:
+    """``{"fit": (K,), "features": (K, 31), "action_cap": (K,)}`` of one mesh (projection
+    ``seed``), from the cache when its key matches."""
+    settings = {"file": path.name, "mass": mass, "n_seeds": n_seeds, "seed": seed, "ptool": code_version(models=False),
                 "fit_config": repr(fit_config)}
     key = hashlib.sha256(json.dumps(settings).encode()).hexdigest()[:16]
     f = cache / f"{path.stem}.npz"
@@ -58,7 +59,7 @@ def candidates(path: Path, mass: float, cache: Path, n_seeds: int,
         d = np.load(f)
         if str(d["key"]) == key:
             return {"fit": d["fit"], "features": d["features"], "action_cap": d["action_cap"]}
-    s = score_candidates(path, [TASK_NAMES[0]], mass, n_seeds=n_seeds, fit_config=fit_config)
+    s = score_candidates(path, [TASK_NAMES[0]], mass, n_seeds=n_seeds, fit_config=fit_config, seed=seed)
     tmp = cache / f"{path.stem}.tmp.npz"
     np.savez_compressed(tmp, key=key, fit=s.fit, features=s.features, action_cap=s.action_cap)
     os.replace(tmp, f)

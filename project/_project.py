@@ -334,12 +334,16 @@ def _assess(shared: _Shared, task: str | TaskFunctionLike, mass: float, weights:
     )
 
 
-def _setup(points, normals, tasks, mass, n_seeds, n_radii, seed, fit_config, max_pairs, progress):
+def _setup(points, normals, tasks, mass, n_seeds, n_radii, seed, fit_config, max_pairs, progress,
+           caps: bool = False):
     """Resolved task functions, the shared seeding and fitting, and the tasks' key (one
-    derivation from ``seed`` for :func:`project_tasks` and :func:`score_candidates`)."""
+    derivation from ``seed`` for :func:`project_tasks` and :func:`score_candidates`). The
+    seeded fits' caps are found when a task of :data:`CAVITY_TASKS` needs them, or ``caps``."""
     resolved = [resolve_task_function(t) for t in tasks]  # fail fast on a bad task name
     if not resolved:
         raise ValueError("no task given")
+    if not (caps or any(name in CAVITY_TASKS for name, _ in resolved)):
+        normals = None
     k_prep, k_task = jax.random.split(jax.random.key(int(seed)))
     shared = _prepare(points, normals, mass, SeedConfig(n_seeds=int(n_seeds), n_radii=int(n_radii)), k_prep,
                       fit_config, max_pairs, progress)
@@ -414,7 +418,7 @@ def score_candidates(cloud, tasks: Sequence[str | TaskFunctionLike], mass: float
     (``benchmarks/vote_weights.py``). Arguments as for :func:`project`."""
     points, normals, m, _ = _check_inputs(cloud, mass, "random", DEFAULT_WEIGHTS, n_seeds, n_radii)
     resolved, shared, _ = _setup(points, normals, tasks, m, n_seeds, n_radii, seed, fit_config, max_pairs,
-                                 progress)
+                                 progress, caps=True)
     c = shared.candidates
     raw, dom = {}, {}
     for name, tf in resolved:

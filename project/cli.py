@@ -98,16 +98,16 @@ _PARTIAL_HELP = ("fit the seeded clouds with ptool_jax.PARTIAL_VIEW, for single-
                  "1.6x slower: docs/RESULTS.md)")
 
 
-def _run_tasks(points, tasks, mass, args, label: str, cloud=None):
-    """Project ``points`` (or ``cloud``, a PointCloud of them whose normals projection may use)."""
+def _run_tasks(cloud, n_points: int, tasks, mass, args, label: str):
+    """Project ``cloud`` (points, or a PointCloud whose normals projection uses) of ``n_points``."""
     from . import project_tasks
 
     t0 = time.perf_counter()
-    res = project_tasks(points if cloud is None else cloud, tasks, mass, n_seeds=args.seeds, mode=args.mode,
-                        seed=args.seed, weights=args.weights, fit_config=_fit_config(args),
-                        progress=sys.stderr.isatty(), **_gradient_kw(args))
+    res = project_tasks(cloud, tasks, mass, n_seeds=args.seeds, mode=args.mode, seed=args.seed,
+                        weights=args.weights, fit_config=_fit_config(args), progress=sys.stderr.isatty(),
+                        **_gradient_kw(args))
     for r in res:
-        _print_result(r, len(points))
+        _print_result(r, n_points)
     print(f"{label}: {len(tasks)} task(s) in {time.perf_counter() - t0:.1f} s "
           f"(seeding + fitting {res[0].seconds['seed_and_fit']:.1f} s, shared)")
     return res
@@ -132,7 +132,7 @@ def _cmd_assess(args) -> int:
     import ptool_jax as pt
 
     cloud = pt.load_cloud(args.cloud, units=args.units, estimate_normals=False)
-    res = _run_tasks(cloud.points, args.task, args.mass, args, Path(args.cloud).name, cloud=cloud)
+    res = _run_tasks(cloud, len(cloud.points), args.task, args.mass, args, Path(args.cloud).name)
     _write_outputs(cloud.points, res, args, Path(args.cloud).name)
     return 0
 
@@ -140,7 +140,7 @@ def _cmd_assess(args) -> int:
 def _cmd_demo(args) -> int:
     points, mass = demo_cloud(args.seed)
     print(f"demo: a {DEMO_TOOL} rendered from the built-in p-tool ({len(points)} points, {mass} kg), all tasks")
-    res = _run_tasks(points, args.task, mass, args, "demo")
+    res = _run_tasks(points, len(points), args.task, mass, args, "demo")
     _write_outputs(points, res, args, f"built-in {DEMO_TOOL}")
     return 0
 
