@@ -1,4 +1,4 @@
-"""Scooping with and without the cavity rule, for the shipped and other scooping models, on ToolWeb (JSON).
+"""Task models compared under projection on ToolWeb (JSON); for scooping, with and without the cavity rule.
 
 Why: a superparaboloid fitted to a bowl and one fitted to the convex end of a solid (a
 bottle's shoulder, a rolling pin's end) can have the same parameters, and the scooping
@@ -15,11 +15,18 @@ over the tools against ``--baseline`` (default the shipped model) without the ru
 thresholds are calibrated the shipped way (each ToolWeb tool's best predicted output over
 ptool's own extracted p-tools, ``train.calibrate_thresholds``) unless the file says they were
 (``threshold_calibration`` in its metadata, as ``task_function_calibration.py --write`` does).
-``--dev DIR ...`` (folders with ``clouds/`` and ``labels_scooping_grains.csv``) reports the
+``--dev DIR ...`` (folders with ``clouds/`` and ``labels_<task>.csv``) reports the
 same on those sets: never used for a choice.
+
+``--task`` compares the models of any other task the same way, under projection, against
+that task's ToolWeb targets (``sims_calibration.targets``: for rolling and cutting the
+categories the authors' Gazebo outputs imply); outside ``project.CAVITY_TASKS`` the rule
+leaves nothing out, so each model has one row.
 
     python benchmarks/cavity_rule.py --model sim=/tmp/scoop_model/scooping_grains.npz \\
         --out benchmarks/results/cavity_rule.json
+    python benchmarks/cavity_rule.py --task cutting_lasagna \\
+        --model gazebo=train/models/gazebo/cutting_lasagna.npz --out benchmarks/results/task_models_cutting_lasagna.json
 """
 
 from __future__ import annotations
@@ -37,21 +44,20 @@ from task_function_calibration import our_ptools  # noqa: E402
 from vote_weights import candidates, paired_bootstrap, toolweb_tools, winner  # noqa: E402
 
 import ptool_jax as pt  # noqa: E402
-from project import DEFAULT_WEIGHTS, voted_on  # noqa: E402
+from project import CAVITY_TASKS, DEFAULT_WEIGHTS, TASK_NAMES, voted_on  # noqa: E402
 from project import _metrics as metrics  # noqa: E402
 from project._project import _task_scores  # noqa: E402
 from train import TaskFunction, calibrate_thresholds  # noqa: E402
 from train._task_function import categorise  # noqa: E402
 
-TASK = "scooping_grains"
 N_SEEDS = 20
 MEASURES = ("accuracy", "balanced_accuracy", "metric1")
 
 
-def winner_output(tf, c: dict, rule: bool) -> float:
+def winner_output(task: str, tf, c: dict, rule: bool) -> float:
     """The raw output of the vote's winner (the projection's vote, replayed), the rule on or off."""
-    raw, inside = _task_scores(TASK, tf, c["features"])
-    inside = voted_on(TASK, inside, c["action_cap"] if rule else np.zeros_like(c["action_cap"]))
+    raw, inside = _task_scores(task, tf, c["features"])
+    inside = voted_on(task, inside, c["action_cap"] if rule else np.zeros_like(c["action_cap"]))
     return winner(c["fit"], raw, inside, DEFAULT_WEIGHTS[1] / DEFAULT_WEIGHTS[0])
 
 
@@ -62,11 +68,11 @@ def measures(raw: np.ndarray, cat: np.ndarray, truth: np.ndarray) -> dict:
     return out
 
 
-def dev_items(folder: Path) -> list[tuple[str, Path, float, int]]:
-    """``(tool, cloud path, mass kg, label)`` of a dev folder's scooping labels."""
+def dev_items(folder: Path, task: str) -> list[tuple[str, Path, float, int]]:
+    """``(tool, cloud path, mass kg, label)`` of a dev folder's labels of ``task``."""
     files = sorted((folder / "clouds").iterdir())
     out = []
-    for r in pt.load_labels(folder / f"labels_{TASK}.csv"):
+    for r in pt.load_labels(folder / f"labels_{task}.csv"):
         hit = pt.match_label_name(r["name"], [f.name for f in files])
         if hit is None:
             raise SystemExit(f"{folder}: no cloud for labelled tool {r['name']!r}")
@@ -76,7 +82,8 @@ def dev_items(folder: Path) -> list[tuple[str, Path, float, int]]:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--model", action="append", default=[], help="NAME=PATH of another scooping model (.npz)")
+    ap.add_argument("--task", default="scooping_grains", choices=TASK_NAMES)
+    ap.add_argument("--model", action="append", default=[], help="NAME=PATH of another model of the task (.npz)")
     ap.add_argument("--cache", default="/tmp/ptool_cavity_rule", help="folder of the cached candidates")
     ap.add_argument("--ptools", default="/tmp/ours_ptools.npz", help="cache of our extracted ToolWeb p-tools")
     ap.add_argument("--dev", nargs="*", default=[], help="dev folders to report on (never used for a choice)")
@@ -85,14 +92,17 @@ def main() -> None:
     ap.add_argument("--draws", type=int, default=2000, help="bootstrap draws")
     ap.add_argument("--out", default=None, help="also write the JSON here")
     args = ap.parse_args()
+    task = args.task
     names, tool_ref, data, meshes, masses, use = toolweb_tools()
-    target, source = targets(TASK, names, tool_ref, data)
-    models = {"shipped": (TaskFunction.load(TASK), {})}
+    target, source = targets(task, names, tool_ref, data)
+    models = {"shipped": (TaskFunction.load(task), {})}
     if args.model:
         Vo, tool_o = our_ptools(args.ptools, names, masses)
         for spec in args.model:
             name, _, path = spec.partition("=")
             tf = TaskFunction.load(path)
+            if tf.task != task:
+                raise SystemExit(f"--model {spec}: a model of {tf.task}, not of {task}")
             calibrated = "threshold_calibration" in tf.metadata
             if not calibrated:
                 thr, _, _ = calibrate_thresholds(tf, Vo, tool_o, target)
@@ -103,10 +113,10 @@ def main() -> None:
                      "output": tf.metadata.get("output"), "kept": np.asarray(tf.kept).tolist()})
     sets = {"toolweb": [(names[i], meshes[i], float(masses[i]), int(target[i])) for i in use if target[i] > 0]}
     for d in args.dev:
-        sets[Path(d).name] = dev_items(Path(d))
+        sets[Path(d).name] = dev_items(Path(d), task)
     if args.baseline not in models:
         raise SystemExit(f"--baseline {args.baseline!r} is none of the models {sorted(models)}")
-    res = {"benchmark": "cavity_rule", "task": TASK, "target": source, "weights": list(DEFAULT_WEIGHTS),
+    res = {"benchmark": "cavity_rule", "task": task, "target": source, "weights": list(DEFAULT_WEIGHTS),
            "cap_below": pt.CAP_BELOW, "seed": args.seed, "models": {k: v[1] for k, v in models.items()},
            "baseline": args.baseline, "sets": {}}
     for set_name, items in sets.items():
@@ -120,8 +130,8 @@ def main() -> None:
                "caps_per_tool_median": float(np.median(caps)), "configs": {}}
         cats = {}
         for name, (tf, _) in models.items():
-            for rule in (False, True):
-                raw = np.array([winner_output(tf, c, rule) for c in cands])
+            for rule in (False, True) if task in CAVITY_TASKS else (False,):
+                raw = np.array([winner_output(task, tf, c, rule) for c in cands])
                 cat = categorise(raw, tf.thresholds)
                 key = f"{name}{'+rule' if rule else ''}"
                 cats[key] = cat
@@ -131,8 +141,8 @@ def main() -> None:
             for key in cats:
                 if key != args.baseline:
                     out["configs"][key][f"vs_{args.baseline}"] = {
-                        m: paired_bootstrap(getattr(metrics, m), {TASK: cats[args.baseline]}, {TASK: cats[key]},
-                                            {TASK: truth}, args.draws) for m in MEASURES}
+                        m: paired_bootstrap(getattr(metrics, m), {task: cats[args.baseline]}, {task: cats[key]},
+                                            {task: truth}, args.draws) for m in MEASURES}
         out["truth"] = {t: int(k) for (t, *_), k in zip(items, truth)}
         res["sets"][set_name] = out
         for key, v in out["configs"].items():

@@ -8,10 +8,11 @@ tools with it and with the shipped model the way ``task_function_calibration.py`
 each tool's best predicted output over our extracted p-tools, thresholds fitted to the
 targets, accuracy and Spearman. ToolWeb only; the test scans are never used. Nothing is
 shipped: the new model is written to ``--model-dir`` for a person to compare and copy.
-``--log1p`` trains on ``log(1 + output)`` instead (outputs below 0 taken as 0; the scene's
-thresholds transformed the same way): for counts such as scooping's grains, most of them
-0, on which a GP of the raw counts fits a degenerate amplitude (measured 2026-12-24: its
-hyperparameters at their bounds and a holdout RMSE of 51 grains against the constant's 1.7).
+``--log1p`` trains on ``log(1 + output)`` instead (``train_task(output="log1p")``: outputs
+below 0 taken as 0, the scene's thresholds transformed the same way): for counts such as
+scooping's grains, most of them 0, on which a GP of the raw counts fits a degenerate
+amplitude (measured 2026-12-24: its hyperparameters at their bounds and a holdout RMSE of 51
+grains against the constant's 1.7).
 
     python benchmarks/sim_task_function.py --task rolling_dough --labels /tmp/ptool_labels \\
         --ptools /tmp/ours_ptools.npz --out benchmarks/results/sim_task_function_rolling_dough.json
@@ -66,9 +67,6 @@ def main() -> None:
     allv = np.concatenate([V, Vo])
     out = np.concatenate([r_ref.output, r_own.output])
     failed = np.concatenate([r_ref.failed, r_own.failed])
-    thresholds = thresholds_for(task, "sim")
-    if args.log1p:
-        out, thresholds = np.log1p(np.maximum(out, 0.0)), tuple(float(np.log1p(max(t, 0.0))) for t in thresholds)
     row = {allv[i].tobytes(): i for i in range(len(allv))}
 
     def labeller(vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -76,10 +74,7 @@ def main() -> None:
         return out[idx], failed[idx]
 
     res = train_task(task, labels="sim", labeller=labeller, vectors=allv, out_dir=args.model_dir, balance=False,
-                     thresholds=thresholds)
-    if args.log1p:  # say what the outputs are, in the model itself
-        res.task_function.metadata["output"] = "log(1 + simulated output)"
-        res.task_function.save(res.path)
+                     thresholds=thresholds_for(task, "sim"), output="log1p" if args.log1p else "raw")
     target, source = targets(task, names, tool_ref, data)
     emit({
         "benchmark": "sim_task_function", "task": task, "log1p": bool(args.log1p),

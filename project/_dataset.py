@@ -32,7 +32,8 @@ def _sq_dict(sq) -> dict:
 def result_to_dict(r: ProjectionResult, with_indices: bool = False) -> dict:
     """A JSON-able summary of a :class:`ProjectionResult` (metres, kg, cloud frame)."""
     d = {
-        "task": r.task, "category": r.category, "score": r.score, "vote": r.vote, "fit_score": r.fit_score,
+        "task": r.task, "category": r.category, "score": r.score, "score_scale": r.score_scale, "vote": r.vote,
+        "fit_score": r.fit_score,
         "mode": r.mode, "ptool": np.asarray(r.vector).tolist(), "single_part": r.single_part,
         "grasp": _sq_dict(r.grasp_sq), "action": _sq_dict(r.action_sq),
         "n_grasp_points": int(len(r.grasp_indices)), "n_action_points": int(len(r.action_indices)),

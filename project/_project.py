@@ -50,7 +50,7 @@ class ProjectionResult(NamedTuple):
 
     task: str
     category: int  # 1 (no good) .. 4 (very good)
-    score: float  # the task function's raw output for the best p-tool
+    score: float  # the task function's output for the best p-tool, on the scale score_scale
     vote: float  # its normalised weighted vote
     fit_score: float  # m, D(P, S_g u S_a) + D(S_g u S_a, P) on the cloud
     ptool: pt.PTool  # the best p-tool; .rotation / .translation place it on the cloud
@@ -70,6 +70,7 @@ class ProjectionResult(NamedTuple):
     n_in_domain: int  # candidates inside the task function's training box (the ones voted on)
     seconds: dict[str, float]  # per stage; seed_and_fit and candidates are shared by the tasks of one
     # project_tasks call, total = all stages (so it counts the shared ones in full)
+    score_scale: str = "raw"  # the task function's output: "raw" (task units) or "log1p" (log(1 + output))
 
 
 def _check_inputs(cloud, mass, mode, weights, n_seeds, n_radii):
@@ -330,7 +331,7 @@ def _assess(shared: _Shared, task: str | TaskFunctionLike, mass: float, weights:
         action_indices=ai, pose=_task_pose(vector, R, t, name) if name in TASK_NAMES else np.eye(4),
         mass=mass, com=R @ np.asarray(mp.com) + t, inertia=R @ np.asarray(mp.inertia) @ R.T,
         alternatives=alternatives, mode=mode, n_candidates=len(c.fit), n_in_domain=n_in_domain,
-        seconds=seconds,
+        seconds=seconds, score_scale=str(getattr(tf, "output", "raw")),
     )
 
 

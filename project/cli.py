@@ -66,7 +66,10 @@ def _describe_sq(sq) -> str:
 def _print_result(r, n_points: int) -> None:
     from ._project import task_seconds
 
-    print(f"{r.task}: category {r.category} ({_CATEGORY_NAMES[r.category]}), score {r.score:.4g}, "
+    from train import OUTPUTS
+
+    scale = "" if r.score_scale == "raw" else f" ({r.score_scale}: {OUTPUTS.get(r.score_scale, 'its own scale')})"
+    print(f"{r.task}: category {r.category} ({_CATEGORY_NAMES[r.category]}), score {r.score:.4g}{scale}, "
           f"fit {r.fit_score * 1e3:.1f} mm, {r.n_in_domain} of {r.n_candidates} candidates in the task function's "
           f"domain, {task_seconds(r.seconds):.1f} s")
     if r.n_in_domain == 0:

@@ -130,6 +130,21 @@ def test_union_fit_value_and_gradient_equal_the_full_distance_matrix():
     assert float(jnp.linalg.norm(jax.grad(ours)(x))) > 0.1  # the moved head gives a real gradient
 
 
+def test_the_score_says_its_scale(result, capsys):
+    """A task function trained on log(1 + output) gives scores on that scale: the result, its
+    JSON and the printed line say so (ReachTask has no ``output``: task units)."""
+    from project._dataset import result_to_dict
+    from project.cli import _print_result
+
+    assert result.score_scale == "raw" and result_to_dict(result)["score_scale"] == "raw"
+    _print_result(result, 100)
+    assert f"score {result.score:.4g}, fit" in capsys.readouterr().out
+    logged = result._replace(score_scale="log1p")
+    _print_result(logged, 100)
+    assert f"score {result.score:.4g} (log1p: log(1 + the task's output)), fit" in capsys.readouterr().out
+    assert result_to_dict(logged)["score_scale"] == "log1p"
+
+
 def test_project_finds_handle_and_head(hammer, result):
     pts, seg = hammer
     r = result

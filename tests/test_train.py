@@ -214,6 +214,39 @@ def test_sim_pipeline_with_synthetic_labeller(tmp_path):
     np.testing.assert_allclose(r2.holdout_pred, r.holdout_pred, rtol=1e-9, atol=1e-12)
 
 
+def test_log1p_output_trains_on_log_counts_with_thresholds_on_that_scale(tmp_path):
+    """``output="log1p"``: the GP fits log(1 + count), its thresholds are the count thresholds on
+    that scale, the model says so, a failure stays dropped, and a bad scale is refused."""
+    rng = np.random.default_rng(3)
+    V = _random_ptools(rng, 80)
+    counts = np.round(np.expm1(40.0 * V[:, 10]))  # action a2 0.01-0.08 m -> 0..24 "grains"
+    failed = V[:, 24] < 0.15
+
+    def labeller(v):
+        idx = [int(np.flatnonzero(np.all(V == x, axis=1))[0]) for x in v]
+        return counts[idx], failed[idx]
+
+    kw = dict(labeller=labeller, vectors=V, balance=False, thresholds=(1.0, 3.0, 8.0), progress=False,
+              config=train.FitConfig(optimizer="adam", steps=80, max_subset=80))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = train.train_task("scooping_grains", "sim", out_dir=tmp_path, output="log1p", **kw)
+    tf = train.TaskFunction.load(str(r.path))
+    assert tf.output == "log1p" and train.TaskFunction.load("hammering_nail").output == "raw"
+    np.testing.assert_allclose(tf.thresholds, np.log1p([1.0, 3.0, 8.0]))
+    ok = ~failed
+    assert r.n_failed == int(failed.sum())
+    assert set(np.round(np.expm1(r.holdout_true), 6)) <= set(counts[ok])  # log counts, not counts
+    assert r.holdout_rmse < 0.5 * r.baseline_rmse and 10 in r.kept
+    pred = np.asarray(tf.predict_ptools(V[ok]))
+    assert np.corrcoef(pred, np.log1p(counts[ok]))[0, 1] > 0.95
+    np.testing.assert_array_equal(tf.category(pred), train.categorise(pred, np.log1p([1.0, 3.0, 8.0])))
+    np.testing.assert_allclose(train.transform_output([-2.0, 0.0, np.nan, 9.0], "log1p"),
+                               [0.0, 0.0, np.nan, np.log(10.0)])
+    with pytest.raises(ValueError, match="output must be one of raw, log1p"):
+        train.train_task("scooping_grains", "sim", output="sqrt", **kw)
+
+
 # ------------------------------------------------------------------------- shared data
 
 

@@ -64,10 +64,12 @@ from ._task_function import (  # noqa: E402
     ptool_features as ptool_features,
 )
 from ._train import (  # noqa: E402
+    OUTPUTS as OUTPUTS,
     TrainResult as TrainResult,
     build_task_function as build_task_function,
     holdout_metrics as holdout_metrics,
     train_task as train_task,
+    transform_output as transform_output,
 )
 
 __all__ = [
@@ -76,6 +78,7 @@ __all__ = [
     "labelled_set", "simulation_labeller", "split_holdout", "thresholds_for", "EliminationResult",
     "EliminationRound", "eliminate_dimensions", "importances", "FitConfig", "HyperFit", "Standardisation",
     "build_gp", "condition", "fit_hyperparameters", "init_params", "neg_log_likelihood", "standardise",
-    "calibrate_thresholds", "FEATURE_NAMES", "TASK_NAMES", "TaskFunction", "TaskFunctionArrays", "categorise", "data_sha256",
-    "predict_features", "ptool_features", "TrainResult", "build_task_function", "holdout_metrics", "train_task",
+    "calibrate_thresholds", "FEATURE_NAMES", "TASK_NAMES", "TaskFunction", "TaskFunctionArrays", "categorise",
+    "data_sha256", "predict_features", "ptool_features", "OUTPUTS", "TrainResult", "build_task_function",
+    "holdout_metrics", "train_task", "transform_output",
 ]

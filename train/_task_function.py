@@ -285,6 +285,12 @@ class TaskFunction:
 
     # ------------------------------------------------------------------ views
     @property
+    def output(self) -> str:
+        """What :meth:`predict` returns and :attr:`thresholds` are on: ``"raw"``, the task's
+        output, or ``"log1p"``, ``log(1 + output)`` (``train_task(output=...)``)."""
+        return str(self.metadata.get("output", "raw"))
+
+    @property
     def task(self) -> str | None:
         """The task name from the metadata (or None)."""
         return self.metadata.get("task")

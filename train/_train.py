@@ -27,7 +27,21 @@ from ._elimination import EliminationResult, EliminationRound, eliminate_dimensi
 from ._gp import FitConfig, HyperFit, Standardisation, condition, fit_hyperparameters, standardise
 from ._task_function import FEATURE_NAMES, TaskFunction, categorise, data_sha256, ptool_features
 
-__all__ = ["TrainResult", "train_task", "holdout_metrics", "build_task_function"]
+__all__ = ["OUTPUTS", "TrainResult", "train_task", "holdout_metrics", "build_task_function", "transform_output"]
+
+#: What a task function can be trained on: the simulator's output itself (``"raw"``), or
+#: ``log(1 + output)`` (``"log1p"``, outputs below 0 taken as 0) for counts such as scooping's
+#: grains, most of them 0 and a few hundreds, on which an exact GP's one noise level and
+#: amplitude degenerate. The key is saved as the model's ``metadata["output"]``.
+OUTPUTS: dict[str, str] = {"raw": "the task's output", "log1p": "log(1 + the task's output)"}
+
+
+def transform_output(y, output: str) -> np.ndarray:
+    """``y (...,)`` in task units on the scale ``output`` (a key of :data:`OUTPUTS`); NaN stays NaN."""
+    if output not in OUTPUTS:
+        raise ValueError(f"output must be one of {', '.join(OUTPUTS)}, got {output!r}")
+    y = np.asarray(y, np.float64)
+    return y if output == "raw" else np.log1p(np.where(np.isnan(y), y, np.maximum(y, 0.0)))
 
 
 class TrainResult(NamedTuple):
@@ -45,6 +59,7 @@ class TrainResult(NamedTuple):
     n_train, n_holdout, n_failed, n_balanced: counts (failed = dropped, no valid run).
     timings: seconds per stage (``dataset``, ``first_fit``, ``balance``, ``final_fit``, ``total``).
     path: the saved model file, or None.  notes: tuple of messages.
+    Outputs, RMSEs and the model's thresholds are on the scale ``train_task(output=...)`` chose.
     """
 
     task_function: TaskFunction
@@ -164,6 +179,7 @@ def train_task(
     failures: str = "drop",
     elimination_guard: float | None = None,
     label_chunk: int = 64,
+    output: str = "raw",
     progress: bool | Callable[[str], None] = True,
 ) -> TrainResult:
     """Train (or resume training) the task function of ``task``.
@@ -185,6 +201,9 @@ def train_task(
       thresholds: ``(3,)`` category thresholds (default :func:`thresholds_for`).
       failures: Gazebo only: ``"drop"`` p-tools with no valid trial, or ``"zero"`` (orig).
       elimination_guard: see :func:`eliminate_dimensions` (None: the paper's rule).
+      output: what the GP is trained on, a key of :data:`OUTPUTS`: ``"raw"`` (default) or
+        ``"log1p"``; ``thresholds`` stay in task units and are transformed with the outputs.
+        Saved as the model's ``metadata["output"]`` (:attr:`TaskFunction.output`).
       progress: print stage messages to stderr (True), stay quiet (False), or a callable.
     """
     t_start = time.perf_counter()
@@ -195,7 +214,11 @@ def train_task(
         raise ValueError(f"labels must be 'gazebo' or 'sim', got {labels!r}")
     balance = (labels == "sim") if balance is None else bool(balance)
     thresholds = tuple(float(t) for t in (thresholds_for(task, labels) if thresholds is None else thresholds))
+    thresholds = tuple(float(t) for t in transform_output(thresholds, output))  # checks output
+    # the initial labels are in task units and shared; the fits, and the balanced p-tools they
+    # choose, depend on the training scale
     ck = None if out_dir is None else Path(out_dir) / "checkpoints" / f"{task}_{labels}"
+    ck_fit = None if ck is None else (ck if output == "raw" else ck / output)
     key = jax.random.key(seed)
     k_split, k_fit, k_bal, k_final = jax.random.split(key, 4)
     timings: dict[str, float] = {}
@@ -217,7 +240,7 @@ def train_task(
                             chunk=label_chunk, progress=lambda d, n: say(f"labelled {d}/{n}"))
     notes += list(data.notes)
     ok = ~data.failed
-    F, y, V = data.features[ok], data.outputs[ok], data.vectors[ok]
+    F, y, V = data.features[ok], transform_output(data.outputs[ok], output), data.vectors[ok]
     tr, ho = split_holdout(k_split, F.shape[0], holdout)
     timings["dataset"] = time.perf_counter() - t0
     say(f"{data.source}: {int(ok.sum())} usable p-tools ({int(data.failed.sum())} failed, dropped); "
@@ -230,8 +253,8 @@ def train_task(
     st = standardise(F[tr], y[tr])
     Xs, ys = (F[tr] - st.x_mean) / st.x_std, (y[tr] - st.y_mean) / st.y_std
     sha = data_sha256(F[tr], y[tr])
-    elim_path = None if ck is None else ck / "elimination.json"
-    first_path = None if ck is None else ck / "first_fit.json"
+    elim_path = None if ck_fit is None else ck_fit / "elimination.json"
+    first_path = None if ck_fit is None else ck_fit / "first_fit.json"
     done = _read_json(elim_path, sha)
     if done is not None:
         say("resuming: elimination checkpoint found")
@@ -286,12 +309,13 @@ def train_task(
         notes += list(br.warnings)
         say(f"balancing: {br.n_pairs} pairs, {br.n_candidates} candidates, {br.n_valid} valid, drew "
             f"{br.counts.tolist()} per predicted category (available {br.available.tolist()})")
-        out_b, fail_b = label_resumable(br.vectors, labeller, None if ck is None else ck / "labels_balanced.npz",
-                                        chunk=label_chunk, progress=lambda d, n: say(f"labelled balanced {d}/{n}"))
+        bal_path = None if ck_fit is None else ck_fit / "labels_balanced.npz"
+        out_b, fail_b = label_resumable(br.vectors, labeller, bal_path, chunk=label_chunk,
+                                        progress=lambda d, n: say(f"labelled balanced {d}/{n}"))
         okb = ~fail_b
         n_bal = int(okb.sum())
         notes.append(f"balanced set: {n_bal} labelled, {int(fail_b.sum())} failed (dropped)")
-        F_fin, y_fin = np.asarray(ptool_features(br.vectors[okb])), out_b[okb]
+        F_fin, y_fin = np.asarray(ptool_features(br.vectors[okb])), transform_output(out_b[okb], output)
         bal_meta = {"n_pairs": br.n_pairs, "n_candidates": br.n_candidates, "n_valid": br.n_valid,
                     "drawn_per_predicted_category": br.counts.tolist(), "available": br.available.tolist(),
                     "true_per_category": np.bincount(categorise(y_fin, thresholds), minlength=5)[1:].tolist(),
@@ -301,7 +325,7 @@ def train_task(
         st_fin = standardise(F_fin, y_fin)
         Xb, yb = (F_fin - st_fin.x_mean) / st_fin.x_std, (y_fin - st_fin.y_mean) / st_fin.y_std
         sha_b = data_sha256(F_fin, y_fin)
-        fin_path = None if ck is None else ck / "final_fit.json"
+        fin_path = None if ck_fit is None else ck_fit / "final_fit.json"
         fin = _read_json(fin_path, sha_b)
         if fin is not None:
             say("resuming: final fit checkpoint found")
@@ -323,6 +347,7 @@ def train_task(
         "task": task, "label_source": labels, "inputs": list(FEATURE_NAMES), "n_inputs": len(FEATURE_NAMES),
         # the scene the sim labels came from (a task module bumps SCENE_VERSION when it changes)
         "scene_version": _scene_version(task) if labels == "sim" else None,
+        "output": output,
         "kept": kept.tolist(), "kept_names": [FEATURE_NAMES[i] for i in kept],
         "importance": np.round(imp, 6).tolist(), "importance_definition": "range / lengthscale (standardised = raw)",
         "importance_history": history_json,

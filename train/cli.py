@@ -39,7 +39,9 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
         epilog="examples:\n"
                "  ptool train --task cutting_lasagna --labels gazebo      the authors' Gazebo outputs\n"
                "  ptool train --task all --labels gazebo --out models     four tasks (no Gazebo hammering)\n"
-               "  ptool train --task hammering_nail --labels sim           simulate, balance, train\n",
+               "  ptool train --task hammering_nail --labels sim           simulate, balance, train\n"
+               "  ptool train --task scooping_grains --labels sim --output log1p --no-balance\n"
+               "                                                          grain counts on a log scale\n",
     )
     t.add_argument("--task", required=True, choices=_TASKS + ("all",), metavar="TASK",
                    help=f"one of {', '.join(_TASKS)}, or all")
@@ -51,6 +53,9 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     t.add_argument("--no-balance", action="store_true", help="skip balancing (sim labels)")
     t.add_argument("--n-balanced", type=int, default=5000, metavar="N",
                    help="p-tools drawn by balancing (default 5000)")
+    t.add_argument("--output", choices=("raw", "log1p"), default="raw",
+                   help="train on the task's output (raw, default) or on log(1 + output) (log1p: counts such as "
+                        "scooping's grains; the thresholds and the model's predictions are then on that scale)")
     t.add_argument("--seed", type=int, default=0, help="random seed (holdout split, subsets; default 0)")
     t.add_argument("--quiet", action="store_true", help="no progress messages")
     t.set_defaults(func=run_train)
@@ -102,7 +107,10 @@ def plot_training(result, path: str | Path, first_importance: np.ndarray | None 
 def _print_result(r) -> None:
     tf = r.task_function
     h = tf.metadata.get("holdout", {})
-    print(f"{tf.task} ({tf.metadata.get('label_source')} labels): {r.n_train} training p-tools, "
+    from ._train import OUTPUTS
+
+    scale = "" if tf.output == "raw" else f", trained on {OUTPUTS.get(tf.output, tf.output)}"
+    print(f"{tf.task} ({tf.metadata.get('label_source')} labels{scale}): {r.n_train} training p-tools, "
           f"{r.n_holdout} held out, {r.n_failed} failed (dropped)")
     print(f"  holdout RMSE        {r.holdout_rmse:.4g}   (predicting the training mean: {r.baseline_rmse:.4g})")
     print(f"  category accuracy   {r.holdout_accuracy:.3f}   (constant category {h.get('baseline_category')}: "
@@ -135,7 +143,7 @@ def run_train(args: argparse.Namespace) -> int:
     for task in tasks:
         try:
             r = train_task(task, args.labels, out_dir=out, balance=False if args.no_balance else None,
-                           n_balanced=args.n_balanced, seed=args.seed, progress=not args.quiet)
+                           n_balanced=args.n_balanced, seed=args.seed, output=args.output, progress=not args.quiet)
         except FileNotFoundError as e:
             print(f"ptool train: error: {e}", file=sys.stderr)
             return 1
