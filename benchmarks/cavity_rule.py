@@ -41,12 +41,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _baseline import emit, log  # noqa: E402
 from sims_calibration import targets  # noqa: E402
 from task_function_calibration import our_ptools  # noqa: E402
-from vote_weights import candidates, paired_bootstrap, toolweb_tools, winner  # noqa: E402
+from vote_weights import candidates, paired_bootstrap, task_scores, toolweb_tools, winner  # noqa: E402
 
 import ptool_jax as pt  # noqa: E402
-from project import CAVITY_TASKS, DEFAULT_WEIGHTS, TASK_NAMES, voted_on  # noqa: E402
+from project import CAVITY_TASKS, DEFAULT_WEIGHTS, TASK_NAMES  # noqa: E402
 from project import _metrics as metrics  # noqa: E402
-from project._project import _task_scores  # noqa: E402
 from train import TaskFunction, calibrate_thresholds  # noqa: E402
 from train._task_function import categorise  # noqa: E402
 
@@ -56,8 +55,7 @@ MEASURES = ("accuracy", "balanced_accuracy", "metric1")
 
 def winner_output(task: str, tf, c: dict, rule: bool) -> float:
     """The raw output of the vote's winner (the projection's vote, replayed), the rule on or off."""
-    raw, inside = _task_scores(task, tf, c["features"])
-    inside = voted_on(task, inside, c["action_cap"] if rule else np.zeros_like(c["action_cap"]))
+    raw, inside = task_scores(task, tf, c if rule else {**c, "action_cap": np.zeros_like(c["action_cap"])})
     return winner(c["fit"], raw, inside, DEFAULT_WEIGHTS[1] / DEFAULT_WEIGHTS[0])
 
 

@@ -39,6 +39,18 @@ from train import TaskFunction, calibrate_thresholds, train_task  # noqa: E402
 from train._dataset import thresholds_for  # noqa: E402
 
 
+def lookup_labeller(vectors: np.ndarray, outputs: np.ndarray, failed: np.ndarray):
+    """A ``train_task`` labeller that returns the known ``outputs (n,)`` and ``failed (n,)`` of
+    the p-tools ``vectors (n, 25)`` (asked for any of them, by exact value)."""
+    row = {np.asarray(v, np.float64).tobytes(): i for i, v in enumerate(vectors)}
+
+    def labeller(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        idx = np.array([row[np.asarray(x, np.float64).tobytes()] for x in v])
+        return outputs[idx], failed[idx]
+
+    return labeller
+
+
 def tool_level(tf, vectors: np.ndarray, tool: np.ndarray, target: np.ndarray) -> dict:
     """Accuracy (fitted thresholds) and Spearman of each tool's best predicted output against ``target``."""
     thr, acc, best = calibrate_thresholds(tf, vectors, tool, target)
@@ -67,13 +79,8 @@ def main() -> None:
     allv = np.concatenate([V, Vo])
     out = np.concatenate([r_ref.output, r_own.output])
     failed = np.concatenate([r_ref.failed, r_own.failed])
-    row = {allv[i].tobytes(): i for i in range(len(allv))}
-
-    def labeller(vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        idx = np.array([row[np.asarray(v, np.float64).tobytes()] for v in vectors])
-        return out[idx], failed[idx]
-
-    res = train_task(task, labels="sim", labeller=labeller, vectors=allv, out_dir=args.model_dir, balance=False,
+    res = train_task(task, labels="sim", labeller=lookup_labeller(allv, out, failed), vectors=allv,
+                     out_dir=args.model_dir, balance=False,
                      thresholds=thresholds_for(task, "sim"), output="log1p" if args.log1p else "raw")
     target, source = targets(task, names, tool_ref, data)
     emit({

@@ -35,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _baseline import emit, log  # noqa: E402
 from cavity_rule import MEASURES, N_SEEDS, measures, winner_output  # noqa: E402
 from sims_calibration import targets  # noqa: E402
+from sim_task_function import lookup_labeller  # noqa: E402
 from task_function_calibration import our_ptools  # noqa: E402
 from vote_weights import candidates, paired_bootstrap, toolweb_tools  # noqa: E402
 
@@ -47,16 +48,11 @@ from train._task_function import categorise  # noqa: E402
 
 def gazebo_model(task: str, vectors: np.ndarray, outputs: np.ndarray, failed: np.ndarray, seed: int):
     """A task function trained on the given reference p-tools' Gazebo outputs (shipped settings)."""
-    row = {v.tobytes(): i for i, v in enumerate(vectors)}
-
-    def labeller(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        idx = np.array([row[np.asarray(x, np.float64).tobytes()] for x in v])
-        return outputs[idx], failed[idx]
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        r = train_task(task, "sim", labeller=labeller, vectors=vectors, balance=False, seed=seed,
-                       thresholds=GAZEBO_THRESHOLDS[task], progress=False)  # replaced by calibration below
+        r = train_task(task, "sim", labeller=lookup_labeller(vectors, outputs, failed), vectors=vectors,
+                       balance=False, seed=seed, thresholds=GAZEBO_THRESHOLDS[task],
+                       progress=False)  # thresholds replaced by calibration below
     return r.task_function
 
 

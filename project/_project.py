@@ -243,15 +243,15 @@ def _prepare(points: np.ndarray, normals: np.ndarray | None, mass: float, seeds:
     t0 = time.perf_counter()
     regions, _, _ = seed_regions(work, np.random.default_rng(np.asarray(jax.random.randint(k_seed, (2,), 0, 2**31 - 1))),
                                  seeds)
-    fits = pt.fit_superquadrics([work[r] for r in regions], k_fit, fit_config, progress=progress)
+    seeded = [work[r] for r in regions]
+    fits = pt.fit_superquadrics(seeded, k_fit, fit_config, progress=progress)
     t1 = time.perf_counter()
     cands = build_candidates(work, regions, fits, mass, k_cand, max_pairs=max_pairs)
     if normals is None:  # which side the material is on is unknown: no fit is taken for a cap
         caps = np.zeros(len(regions), bool)
     else:
         wn = normals[keep]
-        caps = pt.is_cap(fits.sq.kind, pt.cavity_fractions(fits.sq, [work[r] for r in regions],
-                                                           [wn[r] for r in regions]))
+        caps = pt.is_cap(fits.sq.kind, pt.cavity_fractions(fits.sq, seeded, [wn[r] for r in regions]))
     t2 = time.perf_counter()
     return _Shared(points, work, cands, caps, {"seed_and_fit": t1 - t0, "candidates": t2 - t1})
 

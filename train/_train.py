@@ -213,8 +213,9 @@ def train_task(
     if labels not in ("gazebo", "sim"):
         raise ValueError(f"labels must be 'gazebo' or 'sim', got {labels!r}")
     balance = (labels == "sim") if balance is None else bool(balance)
-    thresholds = tuple(float(t) for t in (thresholds_for(task, labels) if thresholds is None else thresholds))
-    thresholds = tuple(float(t) for t in transform_output(thresholds, output))  # checks output
+    # in task units, then on the training scale (checks ``output``)
+    thresholds = tuple(float(t) for t in transform_output(
+        thresholds_for(task, labels) if thresholds is None else thresholds, output))
     # the initial labels are in task units and shared; the fits, and the balanced p-tools they
     # choose, depend on the training scale
     ck = None if out_dir is None else Path(out_dir) / "checkpoints" / f"{task}_{labels}"
