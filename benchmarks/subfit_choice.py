@@ -37,16 +37,20 @@ import ptool_jax as pt  # noqa: E402
 from ptool_jax import _fit  # noqa: E402
 from ptool_jax._sampling import _sample_points_normals  # noqa: E402
 
-RULES = {"within_1pct": ("w", 0.01), "within_3pct": ("w", 0.03), "z1": ("z", 1.0), "z2": ("z", 2.0),
+RULES = {"within_1pct": ("w", _fit.SIMPLER_WITHIN), "within_3pct": ("w", 0.03), "z1": ("z", 1.0), "z2": ("z", 2.0),
          "z3": ("z", 3.0)}
 
 
-def per_point(P: np.ndarray, sq: pt.Superquadric) -> np.ndarray:
+def inliers_and_cap(P: np.ndarray) -> tuple[np.ndarray, float]:
+    """``P``'s inliers ``(N,)`` under ``PARTIAL_VIEW`` and the cap on each point's distance (m)."""
+    inl = np.asarray(_fit._inliers(P, np.ones(len(P)), pt.PARTIAL_VIEW))
+    return inl, float(_fit._truncation(P, inl))
+
+
+def per_point(P: np.ndarray, inl: np.ndarray, cap: float, sq: pt.Superquadric) -> np.ndarray:
     """``(N,)`` the capped distance of each inlier of ``P`` to ``sq``'s sample planes (NaN off the
-    inliers): the per-point terms of the ``select="points"`` score."""
+    inliers ``inl``, :func:`inliers_and_cap`): the per-point terms of the ``select="points"`` score."""
     m = np.ones(len(P))
-    inl = np.asarray(_fit._inliers(P, m, pt.PARTIAL_VIEW))
-    cap = float(_fit._truncation(P, inl))
     n = pt.PARTIAL_VIEW.n_points
     S, N, area = _sample_points_normals(sq, jax.random.key(7), n, _fit.SCORE_GRID, None)
     _, j, _ = _fit.nearest(P, S, [m], argmin=True)
@@ -58,7 +62,7 @@ def choose(per: list[np.ndarray], sym: np.ndarray, rule: tuple[str, float]) -> i
     """Index of the sub-fit a tie rule chooses (``per``: each sub-fit's :func:`per_point`)."""
     cand = np.array([np.nanmean(p) for p in per])
     b = int(np.argmin(cand))
-    near = cand <= (1.0 + (rule[1] if rule[0] == "w" else 0.01)) * cand[b]
+    near = cand <= (1.0 + (rule[1] if rule[0] == "w" else _fit.SIMPLER_WITHIN)) * cand[b]
     if rule[0] == "z":
         for k in range(len(per)):
             d = per[k] - per[b]
@@ -87,9 +91,11 @@ def main(argv=None) -> dict:
             for i, P in enumerate(clouds[c]):
                 subs = [jax.tree.map(lambda v, j=j: v[i][j], res.sub_sqs) for j in range(4)]
                 ratios = np.array([fa.ratio(gts[i], sq) for sq in subs])
-                per = [per_point(np.asarray(P), sq) for sq in subs]
+                P = np.asarray(P)
+                inl, cap = inliers_and_cap(P)
+                per = [per_point(P, inl, cap, sq) for sq in subs]
                 sym = np.asarray(res.sub_scores[i])
-                fit_ok.append(fa.ratio(gts[i], jax.tree.map(lambda v: v[i], res.sq)) < fa.SUCCESS)
+                fit_ok.append(bool(ratios[int(res.subfit[i])] < fa.SUCCESS))  # res.sq is sub_sqs[subfit]
                 best_ok.append(bool(ratios.min() < fa.SUCCESS))
                 for r, rule in RULES.items():
                     rule_ok[r].append(bool(ratios[choose(per, sym, rule)] < fa.SUCCESS))

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ._train import OUTPUTS
+
 __all__ = ["add_train_parser", "run_train", "plot_training"]
 
 _TASKS = ("hammering_nail", "lifting_pancake", "rolling_dough", "cutting_lasagna", "scooping_grains")
@@ -53,7 +55,7 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     t.add_argument("--no-balance", action="store_true", help="skip balancing (sim labels)")
     t.add_argument("--n-balanced", type=int, default=5000, metavar="N",
                    help="p-tools drawn by balancing (default 5000)")
-    t.add_argument("--output", choices=("raw", "log1p"), default="raw",
+    t.add_argument("--output", choices=tuple(OUTPUTS), default="raw",
                    help="train on the task's output (raw, default) or on log(1 + output) (log1p: counts such as "
                         "scooping's grains; the thresholds and the model's predictions are then on that scale)")
     t.add_argument("--seed", type=int, default=0, help="random seed (holdout split, subsets; default 0)")
@@ -107,8 +109,6 @@ def plot_training(result, path: str | Path, first_importance: np.ndarray | None 
 def _print_result(r) -> None:
     tf = r.task_function
     h = tf.metadata.get("holdout", {})
-    from ._train import OUTPUTS
-
     scale = "" if tf.output == "raw" else f", trained on {OUTPUTS.get(tf.output, tf.output)}"
     print(f"{tf.task} ({tf.metadata.get('label_source')} labels{scale}): {r.n_train} training p-tools, "
           f"{r.n_holdout} held out, {r.n_failed} failed (dropped)")
