@@ -173,18 +173,27 @@ def build_sets(sets, n: int, n_plain: int | None, seed: int) -> tuple[dict, dict
 AS_GOOD_AS_TRUTH = 1.2
 
 
-def view_distance(sq: pt.Superquadric, cloud: np.ndarray) -> float:
-    """D(P,S) of the view ``cloud`` ``(N, 3)`` to ``sq``'s surface (any kind and deformation):
-    each point's distance to the tangent plane of its nearest surface sample (the
-    ``PARTIAL_VIEW`` selection score without its cap, ``_fit.SELECT_TRUNCATION``), metres."""
+def point_distances(sq: pt.Superquadric, cloud: np.ndarray, key: int = 1, cap: float | None = None) -> np.ndarray:
+    """``(N,)`` each point of ``cloud`` ``(N, 3)``'s distance to ``sq``'s surface (any kind and
+    deformation): to the tangent plane of its nearest surface sample (``FitConfig().n_points``
+    samples drawn with ``key``), capped at ``cap`` (m; None: not capped), metres. The per-point
+    terms of the ``select="points"`` score (:func:`ptool_jax._fit._scores`)."""
     from ptool_jax import _fit
     from ptool_jax._sampling import _sample_points_normals
 
     n = _fit.FitConfig().n_points
-    S, N, area = _sample_points_normals(sq, jax.random.key(1), n, _fit.SCORE_GRID, None)
+    S, N, area = _sample_points_normals(sq, jax.random.key(key), n, _fit.SCORE_GRID, None)
     P = np.asarray(cloud)
-    m = np.ones(len(P))
-    return float(_fit._scores(P, m, m, S, "points", N, np.sqrt(float(area) / n))[1])
+    _, j, _ = _fit.nearest(P, S, [np.ones(len(P))], argmin=True)
+    d = np.asarray(_fit._to_sample_planes(P, j, S, N, np.sqrt(float(area) / n)))
+    return d if cap is None else np.minimum(d, cap)
+
+
+def view_distance(sq: pt.Superquadric, cloud: np.ndarray) -> float:
+    """D(P,S) of the view ``cloud`` ``(N, 3)`` to ``sq``'s surface: the mean of
+    :func:`point_distances` (the ``PARTIAL_VIEW`` selection score without its cap,
+    ``_fit.SELECT_TRUNCATION``), metres."""
+    return float(np.mean(point_distances(sq, cloud)))
 
 
 def as_good_as_truth(gt: pt.Superquadric, fit: pt.Superquadric, cloud: np.ndarray) -> bool:

@@ -35,7 +35,6 @@ import fit_accuracy as fa  # noqa: E402
 
 import ptool_jax as pt  # noqa: E402
 from ptool_jax import _fit  # noqa: E402
-from ptool_jax._sampling import _sample_points_normals  # noqa: E402
 
 RULES = {"within_1pct": ("w", _fit.SIMPLER_WITHIN), "within_3pct": ("w", 0.03), "z1": ("z", 1.0), "z2": ("z", 2.0),
          "z3": ("z", 3.0)}
@@ -50,12 +49,7 @@ def inliers_and_cap(P: np.ndarray) -> tuple[np.ndarray, float]:
 def per_point(P: np.ndarray, inl: np.ndarray, cap: float, sq: pt.Superquadric) -> np.ndarray:
     """``(N,)`` the capped distance of each inlier of ``P`` to ``sq``'s sample planes (NaN off the
     inliers ``inl``, :func:`inliers_and_cap`): the per-point terms of the ``select="points"`` score."""
-    m = np.ones(len(P))
-    n = pt.PARTIAL_VIEW.n_points
-    S, N, area = _sample_points_normals(sq, jax.random.key(7), n, _fit.SCORE_GRID, None)
-    _, j, _ = _fit.nearest(P, S, [m], argmin=True)
-    d = np.minimum(np.asarray(_fit._to_sample_planes(P, j, S, N, np.sqrt(float(area) / n))), cap)
-    return np.where(inl > 0, d, np.nan)
+    return np.where(inl > 0, fa.point_distances(sq, P, key=7, cap=cap), np.nan)
 
 
 def choose(per: list[np.ndarray], sym: np.ndarray, rule: tuple[str, float]) -> int:

@@ -137,6 +137,14 @@ class FitConfig(NamedTuple):
       tapered 0.74 -> 0.88, superparaboloid 0.54 -> 0.92; 1.7x its fit time; the bent starts
       0.74 -> 0.96 on bent ones, the box starts 0.86 -> 0.94 on tapered ones, each at a cost
       within the machine's noise), off by default.
+    refit_beyond: 0 (default: off), or a second pass against outliers the sparse-point filter
+      keeps (20% of a cloud around its centre are dense enough to pass it, and pull a fit):
+      the inliers farther from the first fit's surface than ``refit_beyond`` robust standard
+      deviations of the inliers' distances to it (and than one sample spacing) are set aside as
+      well (:func:`_set_aside`) and the cloud is fitted again without them. A cloud with none
+      to set aside keeps its first fit (the host wrappers do not refit it). On in
+      :data:`ANY_VIEW`'s refit (:data:`REFIT_BEYOND`), off in :data:`PARTIAL_VIEW` (whose
+      projection results were measured without it).
     dtype: solver precision of the host wrappers. float32 measured as accurate as
       float64 on the synthetic benchmark (clouds are centred and scaled to unit size
       first) and 2-2.5x faster; :func:`fit_points` itself runs in its input's dtype.
@@ -158,6 +166,7 @@ class FitConfig(NamedTuple):
     select: str = "symmetric"
     similarity: bool = False
     multistart: bool = False
+    refit_beyond: float = 0.0
 
     def check(self) -> "FitConfig":
         """``self``, or a ValueError naming the bad field (a typo must not silently
@@ -167,6 +176,8 @@ class FitConfig(NamedTuple):
                                ("select", ("symmetric", "points")), ("dtype", ("float32", "float64"))):
             if getattr(self, field) not in allowed:
                 raise ValueError(f"FitConfig.{field} must be one of {allowed}, got {getattr(self, field)!r}")
+        if not (np.isfinite(self.refit_beyond) and self.refit_beyond >= 0):
+            raise ValueError(f"FitConfig.refit_beyond must be 0 (off) or a positive number, got {self.refit_beyond!r}")
         bad = [s for s in self.subfits if s not in SUBFITS]
         if bad or "plain" not in self.subfits:
             raise ValueError(f"FitConfig.subfits must include 'plain' and only names of {SUBFITS}, got {self.subfits}")
@@ -242,11 +253,22 @@ def floor_multiple(fit_score, n_points, area, n_samples: int = 1000) -> np.ndarr
     return np.asarray(fit_score, float) / np.maximum(floor, 1e-300)
 
 
+#: :attr:`FitConfig.refit_beyond` of :data:`ANY_VIEW`'s refit (:data:`PARTIAL_VIEW` with it): the
+#: inliers farther from the first fit than 5 robust standard deviations (and one sample spacing)
+#: are set aside, and the cloud fitted again. On ``benchmarks/fit_accuracy.py``'s clouds
+#: (2026-12-24, session 37; docs/RESULTS.md, "A second pass against outliers"), ``ANY_VIEW``'s
+#: bent shapes with 20% outliers 0.98 -> 1.00 and superparaboloids 0.96 -> 0.98, every other
+#: cell unchanged; on the fresh draw (``--seed 1``, ``PARTIAL_VIEW`` against it) plain outliers
+#: 0.98 -> 1.00 and bent partial views 0.84 -> 0.86, none lost.
+REFIT_BEYOND = 5.0
+
+
 class Fallback(NamedTuple):
     """Fit every cloud with ``first``, then refit with ``then`` those whose first fit scores
     above ``above`` times its sampling floor (:func:`floor_multiple`), and report the refit.
 
-    :data:`ANY_VIEW` (the defaults, then :data:`PARTIAL_VIEW`) is for clouds that may be full
+    :data:`ANY_VIEW` (the defaults, then :data:`PARTIAL_VIEW` with its second pass against
+    outliers, :data:`REFIT_BEYOND`) is for clouds that may be full
     or partial views, clean or not: a clean full view costs the defaults' time, any other
     cloud both fits'. ``above`` = 1.08 was chosen on ``benchmarks/fit_accuracy.py``'s clouds at
     ``--seed 1`` (2026-12-24; its generated sets, and the shared plain clouds with another key),
@@ -258,7 +280,7 @@ class Fallback(NamedTuple):
     """
 
     first: FitConfig = FitConfig()
-    then: FitConfig = PARTIAL_VIEW
+    then: FitConfig = PARTIAL_VIEW._replace(refit_beyond=REFIT_BEYOND)
     above: float = 1.08
 
     def check(self) -> "Fallback":
@@ -278,7 +300,8 @@ class Fallback(NamedTuple):
         return floor_multiple(first.fit_score, first.n_points, area, self.first.n_points) > self.above
 
 
-#: The defaults, and :data:`PARTIAL_VIEW` for the clouds they fit badly (:class:`Fallback`).
+#: The defaults, and :data:`PARTIAL_VIEW` with a second pass against outliers
+#: (:data:`REFIT_BEYOND`) for the clouds they fit badly (:class:`Fallback`).
 ANY_VIEW = Fallback()
 
 
@@ -964,6 +987,41 @@ def _score(points: jax.Array, mask: jax.Array, inl: jax.Array, samples: _Samples
     return jnp.stack([o[0] for o in out]), jnp.stack([o[1] for o in out])
 
 
+#: A robust standard deviation of distances is this times their median (of a half-normal).
+MEDIAN_TO_SD = 1.4826
+
+
+def _set_aside(points: jax.Array, mask: jax.Array, inl: jax.Array, sq: Superquadric, key: jax.Array,
+               config: FitConfig) -> tuple[jax.Array, jax.Array]:
+    """Phase 5 of :func:`fit_points`, for ``config.refit_beyond > 0``: which points ``(N,)`` (1 or
+    0) stay for the second pass, and ``()`` whether an inlier of ``inl`` is set aside.
+
+    A point is set aside if its distance to the fit ``sq``'s surface (to the tangent plane of its
+    nearest of ``config.n_points`` samples drawn with ``key``, :func:`_to_sample_planes`) exceeds
+    both ``refit_beyond`` robust standard deviations of the inliers' distances
+    (:data:`MEDIAN_TO_SD` times their median) and one sample spacing ``sqrt(area / n)`` (points of
+    a clean cloud near sharp edges lie that far from their nearest sample's plane)."""
+    n = config.n_points
+    S, N, area = _sample_points_normals(sq, key, n, SCORE_GRID, None)
+    spacing = jnp.sqrt(area / n)
+    _, j, _ = nearest(points, S, [mask.astype(points.dtype)], argmin=True)
+    d = _to_sample_planes(points, j, S, N, spacing)
+    far = d > jnp.maximum(config.refit_beyond * MEDIAN_TO_SD * weighted_median(d, inl), spacing)
+    return (~far).astype(points.dtype), jnp.any(far & (inl > 0))
+
+
+def _aside_key(key: jax.Array) -> jax.Array:
+    """The key of :func:`_set_aside`'s surface sample, from a cloud's key."""
+    return jax.random.fold_in(key, 1)
+
+
+def _fit_inliers(points: jax.Array, mask: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig) -> FitResult:
+    """Phases 2-4 of :func:`fit_points` on the inliers ``inl`` ``(N,)``."""
+    solved = _solve(points, inl, key, config)
+    scores, inlier_scores = _score(points, mask, inl, _samples(solved, config), config)
+    return _select(mask, solved.sqs, scores, inlier_scores, config)
+
+
 def fit_points(points: jax.Array, mask: jax.Array, key: jax.Array, config: FitConfig = FitConfig()) -> FitResult:
     """Fit one SQ to one padded cloud (pure, jit/vmap friendly).
 
@@ -979,9 +1037,11 @@ def fit_points(points: jax.Array, mask: jax.Array, key: jax.Array, config: FitCo
     """
     config.check()
     inl = _inliers(points, mask, config)
-    solved = _solve(points, inl, key, config)
-    scores, inlier_scores = _score(points, mask, inl, _samples(solved, config), config)
-    return _select(mask, solved.sqs, scores, inlier_scores, config)
+    res = _fit_inliers(points, mask, inl, key, config)
+    if config.refit_beyond:  # with none set aside, inl * keep is inl: the same fit again
+        keep, _ = _set_aside(points, mask, inl, res.sq, _aside_key(key), config)
+        res = _fit_inliers(points, mask, inl * keep, key, config)
+    return res
 
 
 # ----------------------------------------------------------------------------- host wrappers
@@ -1010,9 +1070,12 @@ def prepare_clouds(clouds: Sequence[np.ndarray], n_points: int = 1000, seed: int
 
 
 @partial(jax.jit, static_argnames=("config",))
-def _fit_batch_program(points: jax.Array, mask: jax.Array, keys: jax.Array, config: FitConfig) -> FitResult:
+def _fit_batch_program(points: jax.Array, mask: jax.Array, keys: jax.Array, keep: jax.Array,
+                       config: FitConfig) -> FitResult:
     """Fit ``(B, N, 3)`` padded clouds (``keys`` ``(B,)``) in one compiled call: the same
-    computation as :func:`fit_points` on each cloud.
+    computation as :func:`fit_points` on each cloud, in one pass (with ``config.refit_beyond``,
+    the host calls it again for the clouds with points :func:`_set_aside` sets aside, ``keep``
+    ``(B, N)`` the points that stay; unused otherwise).
 
     The LM solver (phase 2, at most ``n_lm_points`` points per cloud) is ``vmap``-ed over
     the clouds: its many small operations then run once for the whole block (measured on
@@ -1022,6 +1085,8 @@ def _fit_batch_program(points: jax.Array, mask: jax.Array, keys: jax.Array, conf
     (``lax.map``): batched, those tensors are several times slower on CPU.
     """
     inl = jax.lax.map(lambda a: _inliers(a[0], a[1], config), (points, mask))
+    if config.refit_beyond:
+        inl = inl * keep
     solved = jax.vmap(lambda p, w, k: _solve(p, w, k, config))(points, inl, keys)
     samples = jax.vmap(lambda s: _samples(s, config))(solved)
     scores, inlier_scores = jax.lax.map(lambda a: _score(*a, config), (points, mask, inl, samples))
@@ -1031,6 +1096,18 @@ def _fit_batch_program(points: jax.Array, mask: jax.Array, keys: jax.Array, conf
 #: :func:`_fit_batch_program`, loaded from disk in a fresh process while the compile cache is on
 #: (:mod:`._aot`: its trace and lowering take about 8 s). Call with ``config=`` as a keyword.
 _fit_batch = exported(_fit_batch_program, static_argnames=("config",))
+
+
+@partial(jax.jit, static_argnames=("config",))
+def _set_aside_batch(points: jax.Array, mask: jax.Array, keys: jax.Array, sqs: Superquadric,
+                     config: FitConfig) -> tuple[jax.Array, jax.Array]:
+    """:func:`_set_aside` of each of ``(B, N, 3)`` padded clouds and their fits ``sqs`` ``(B,)``:
+    ``keep`` ``(B, N)`` and ``(B,)`` whether any inlier is set aside."""
+    def one(a):
+        p, w, k, sq = a
+        return _set_aside(p, w, _inliers(p, w, config), sq, _aside_key(k), config)
+
+    return jax.lax.map(one, (points, mask, keys, sqs))
 
 
 def _workers() -> int:
@@ -1101,7 +1178,9 @@ def fit_superquadrics(
     (a vmapped block orders the solver's float32 arithmetic differently: ~0.1% of the
     score). The solver runs in ``config.dtype``; results are float64. ``config`` may be a
     :class:`Fallback` (e.g. :data:`ANY_VIEW`): a first fit of every cloud, then a second one,
-    with another configuration, of the clouds the first fitted badly.
+    with another configuration, of the clouds the first fitted badly. With
+    ``FitConfig.refit_beyond`` the clouds in which points far from their fit are set aside are
+    fitted again without them (:func:`_set_aside`).
 
     Returns:
       A batched :class:`FitResult` (leading axis = clouds, in input order); with
@@ -1154,15 +1233,19 @@ def _replace_rows(a: np.ndarray, rows: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _fit_keyed(clouds: list[np.ndarray], kd: np.ndarray, seeds: np.ndarray, impl, config: FitConfig,
-               workers: int, progress: bool) -> FitResult:
+               workers: int, progress: bool, keep: np.ndarray | None = None, block: int | None = None) -> FitResult:
     """:func:`fit_superquadrics` on validated ``clouds`` with the key data ``kd`` and
     downsampling ``seeds`` of each cloud (rows beyond ``len(clouds)``: the padding slots'; if
     there are too few, row 0 pads). Returns a NumPy :class:`FitResult` of ``len(clouds)`` rows
-    (floats as float64)."""
+    (floats as float64).
+
+    With ``config.refit_beyond``, the clouds in which :func:`_set_aside` sets an inlier aside are
+    fitted again, in blocks of the first pass's size, by a call with ``keep``: ``(B, n_points)``
+    the points of each downsampled cloud that stay (the same seeds downsample the same way)."""
     from ._progress import progress_bar
 
     B = len(clouds)
-    block = _block_size(B, workers)
+    block = block or _block_size(B, workers)
     n_blocks = -(-B // block)
     n = n_blocks * block
     if len(kd) < n:
@@ -1173,19 +1256,31 @@ def _fit_keyed(clouds: list[np.ndarray], kd: np.ndarray, seeds: np.ndarray, impl
     P = np.concatenate([p for p, _ in PM] + [PM[0][0]] * pad)
     M = np.concatenate([m for _, m in PM] + [PM[0][1]] * pad)
     dt = np.dtype(config.dtype)
+    K = np.ones(M.shape, dt) if keep is None else np.concatenate([keep, np.ones((pad, M.shape[1]))]).astype(dt)
+    first_pass = bool(config.refit_beyond) and keep is None
 
     def run(i):
         sl = slice(i * block, (i + 1) * block)
         keys = jax.random.wrap_key_data(kd[sl], impl=impl)
-        out = _fit_batch(P[sl].astype(dt), M[sl].astype(dt), keys, config=config)
-        return jax.tree.map(np.asarray, out)
+        p, m = P[sl].astype(dt), M[sl].astype(dt)
+        out = _fit_batch(p, m, keys, K[sl], config=config)
+        aside = _set_aside_batch(p, m, keys, out.sq, config=config) if first_pass else ()
+        return jax.tree.map(np.asarray, (out, aside))
 
     with ThreadPoolExecutor(workers) as ex:
-        bar = progress_bar(ex.map(run, range(n_blocks)), total=B, enabled=progress, desc="fitting", unit="cloud",
-                           step=block)
-        outs = list(bar)
-    return jax.tree.map(lambda *v: np.concatenate(v)[:B].astype(
+        bar = progress_bar(ex.map(run, range(n_blocks)), total=B, enabled=progress,
+                           desc="fitting" if keep is None else "refitting", unit="cloud", step=block)
+        outs, asides = zip(*bar)
+    out = jax.tree.map(lambda *v: np.concatenate(v)[:B].astype(
         np.float64 if np.issubdtype(v[0].dtype, np.floating) else v[0].dtype), *outs)
+    if first_pass:
+        kept, any_aside = (np.concatenate(v)[:B] for v in zip(*asides))
+        redo = np.flatnonzero(any_aside)
+        if len(redo):
+            again = _fit_keyed([clouds[i] for i in redo], kd[redo], seeds[redo], impl, config, workers, progress,
+                               keep=kept[redo], block=block)
+            out = jax.tree.map(lambda a, b: _replace_rows(a, redo, b), out, again)
+    return out
 
 
 def fit_superquadric(points: np.ndarray, key: jax.Array | int = 0, config: "FitConfig | Fallback" = FitConfig()

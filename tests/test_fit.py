@@ -245,14 +245,15 @@ def test_surface_areas_of_known_shapes():
 
 def test_any_view_refits_the_views_the_defaults_fit_badly_with_partial_view():
     """ANY_VIEW: the defaults' fit where it reaches its sampling floor (clean full views),
-    PARTIAL_VIEW's (the same keys, so the same fit as in a PARTIAL_VIEW batch) elsewhere."""
+    its refit's (PARTIAL_VIEW with the second pass against outliers; the same keys, so the same
+    fit as in a batch of its own) elsewhere."""
     rng = np.random.default_rng(11)
     sqs = [random_sq(rng, "plain") for _ in range(8)]
     full = _clouds(sqs)
     clouds = full[:4] + [_partial(c, rng) for c in full[4:]]
     auto, refitted = pt.fit_superquadrics(clouds, 0, pt.ANY_VIEW, return_refitted=True)
     default, none = pt.fit_superquadrics(clouds, 0, return_refitted=True)
-    partial = pt.fit_superquadrics(clouds, 0, pt.PARTIAL_VIEW)
+    partial = pt.fit_superquadrics(clouds, 0, pt.ANY_VIEW.then)
     m = pt.floor_multiple(default.fit_score, default.n_points, pt.surface_areas(default.sq))
     redo = m > pt.ANY_VIEW.above
     assert not redo[:4].any() and redo[4:].all(), m
@@ -426,7 +427,8 @@ def test_bend_starts_turn_the_bending_plane_and_keep_it_for_the_cross_section_fl
 
 @pytest.mark.parametrize("field,value", [("cost", "Solina"), ("paraboloid_distance", "radial"), ("extent", "box"),
                                          ("select", "one-sided"),
-                                         ("subfits", ("tapered",)), ("subfits", ("plain", "cone"))])
+                                         ("subfits", ("tapered",)), ("subfits", ("plain", "cone")),
+                                         ("refit_beyond", -1.0), ("refit_beyond", float("nan"))])
 def test_bad_fit_config_is_a_clear_error(field, value):
     with pytest.raises(ValueError, match=field):
         pt.fit_superquadrics([np.random.default_rng(0).normal(size=(100, 3))], 0, pt.FitConfig(**{field: value}))
@@ -519,3 +521,53 @@ def test_paraboloid_rim_of_a_noisy_bowl_is_not_raised_by_the_noise():
     rim = float(np.exp(_truncate_rim(x, jnp.eye(3), jnp.asarray(bowl.T), jnp.ones(len(bowl)))[2]))
     assert bowl[:, 2].max() > 0.8 + 0.6 * d  # the noise does overshoot
     assert abs(rim - 0.8) < d / 3, rim
+
+
+def test_second_pass_sets_aside_a_dense_cluster_off_the_surface_and_neither_surface_nor_noise():
+    """FitConfig.refit_beyond (_set_aside), with the true shape as the first fit: a cluster of
+    points off the surface, dense enough to pass the sparse-point filter (as 20% outliers around a
+    cloud's centre are), is set aside; no surface point is, clean or with noise of +-5% of the
+    largest scale (at least the fit_accuracy protocol's)."""
+    rng = np.random.default_rng(12)
+    config = pt.ANY_VIEW.then
+    assert config.refit_beyond > 0
+    aside = jax.jit(lambda p, sq: F._set_aside(p, jnp.ones(len(p)), F._inliers(p, jnp.ones(len(p)), config), sq,
+                                               jax.random.key(3), config))
+    for kind in ("plain", "tapered", "bent", "paraboloid"):
+        sqs = [random_sq(rng, kind) for _ in range(3)]
+        for sq, clean, noisy in zip(sqs, _clouds(sqs), _clouds(sqs, noise=0.05, seed=1)):
+            a = float(np.max(sq.scale))
+            s = pt.sample_surface(sq, jax.random.key(5), 1)
+            lump = np.asarray(s.points[0] + 0.3 * a * s.normals[0]) + 0.01 * a * rng.normal(size=(60, 3))
+            P = np.concatenate([clean, lump])
+            assert np.all(np.asarray(F._inliers(P, np.ones(len(P)), config))[-60:] > 0)  # the filter keeps it
+            keep, any_aside = aside(P, sq)
+            assert bool(any_aside) and np.all(np.asarray(keep)[-60:] == 0), kind
+            assert np.all(np.asarray(keep)[:-60] == 1), (kind, np.flatnonzero(np.asarray(keep)[:-60] == 0))
+            for cloud in (clean, noisy):
+                keep, any_aside = aside(cloud, sq)
+                assert not bool(any_aside) and np.all(np.asarray(keep) == 1), kind
+
+
+def test_second_pass_recovers_shapes_a_dense_lump_of_outliers_pulled_away():
+    """ANY_VIEW's refit (PARTIAL_VIEW and refit_beyond): 150 points in a tight lump (sd 3% of the
+    largest scale) 0.4 of it off each bowl's surface pass the sparse-point filter and pull
+    PARTIAL_VIEW's fit (2 of these 12 recovered, measured); fitted again without the points far
+    from that fit, 9 are; no fit that was right turns wrong, and a cloud with nothing to set aside
+    keeps its fit exactly."""
+    rng = np.random.default_rng(3)
+    sqs = [random_sq(rng, "paraboloid") for _ in range(12)]
+    clouds = []
+    for c, sq in zip(_clouds(sqs), sqs):
+        a = float(np.max(sq.scale))
+        s = pt.sample_surface(sq, jax.random.key(int(rng.integers(1000))), 1)
+        lump = np.asarray(s.points[0] + 0.4 * a * s.normals[0]) + 0.03 * a * rng.normal(size=(150, 3))
+        clouds.append(np.concatenate([c, lump]))
+    clean = _clouds(sqs[:1])
+    first = pt.fit_superquadrics(clouds + clean, 0, pt.PARTIAL_VIEW)
+    second = pt.fit_superquadrics(clouds + clean, 0, pt.ANY_VIEW.then)
+    e0, e1 = _errors(sqs, first)[:12], _errors(sqs, second)[:12]
+    assert np.sum(e1 < 0.02) >= 8 and np.sum(e0 < 0.02) <= 4, (np.round(e0, 3), np.round(e1, 3))
+    assert np.all(e1[e0 < 0.02] < 0.02)
+    for a, b in zip(jax.tree.leaves(first), jax.tree.leaves(second)):
+        np.testing.assert_array_equal(np.asarray(a)[12], np.asarray(b)[12])
