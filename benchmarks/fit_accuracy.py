@@ -371,8 +371,9 @@ def main(argv=None) -> dict:
         "methods": {
             "ptool": "pt.FitConfig() (all four sub-fits)",
             "ptool_partial_view": "pt.PARTIAL_VIEW = " + repr(pt.PARTIAL_VIEW),
-            "ptool_any_view": "pt.ANY_VIEW: the defaults, then pt.PARTIAL_VIEW for the clouds whose default fit "
-                              f"scores above {pt.ANY_VIEW.above} times its sampling floor",
+            "ptool_any_view": "pt.ANY_VIEW: the defaults, then pt.PARTIAL_VIEW with refit_beyond="
+                              f"{pt.ANY_VIEW.then.refit_beyond:g} (a second pass against outliers) for the clouds "
+                              f"whose default fit scores above {pt.ANY_VIEW.above} times its sampling floor",
             "scipy_trf": "scipy least_squares trf, Solina-Bajcsy cost, plain superellipsoid, PCA start (benchmarks/_baseline.py)",
         },
         "results": results,
