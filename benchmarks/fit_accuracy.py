@@ -176,16 +176,12 @@ AS_GOOD_AS_TRUTH = 1.2
 def point_distances(sq: pt.Superquadric, cloud: np.ndarray, key: int = 1, cap: float | None = None) -> np.ndarray:
     """``(N,)`` each point of ``cloud`` ``(N, 3)``'s distance to ``sq``'s surface (any kind and
     deformation): to the tangent plane of its nearest surface sample (``FitConfig().n_points``
-    samples drawn with ``key``), capped at ``cap`` (m; None: not capped), metres. The per-point
-    terms of the ``select="points"`` score (:func:`ptool_jax._fit._scores`)."""
+    samples drawn with ``key``, ``ptool_jax._fit.point_distances``), capped at ``cap`` (m; None: not
+    capped), metres. The per-point terms of the ``select="points"`` score (``_fit._scores``)."""
     from ptool_jax import _fit
-    from ptool_jax._sampling import _sample_points_normals
 
-    n = _fit.FitConfig().n_points
-    S, N, area = _sample_points_normals(sq, jax.random.key(key), n, _fit.SCORE_GRID, None)
     P = np.asarray(cloud)
-    _, j, _ = _fit.nearest(P, S, [np.ones(len(P))], argmin=True)
-    d = np.asarray(_fit._to_sample_planes(P, j, S, N, np.sqrt(float(area) / n)))
+    d = np.asarray(_fit.point_distances(sq, P, np.ones(len(P)), jax.random.key(key), _fit.FitConfig().n_points)[0])
     return d if cap is None else np.minimum(d, cap)
 
 

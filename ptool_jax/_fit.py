@@ -426,6 +426,26 @@ def _to_sample_planes(P: jax.Array, j: jax.Array, S: jax.Array, N: jax.Array, sp
     return jnp.sqrt(dn * dn + jnp.maximum(along - PATCH_RADIUS * spacing, 0.0) ** 2)
 
 
+def _plane_distances(P: jax.Array, mask: jax.Array, S: jax.Array, N: jax.Array,
+                     spacing: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """One blocked pass over the distances of ``P`` ``(N, 3)`` to a surface sample ``S`` ``(K, 3)``
+    (normals ``N``, ``spacing`` its side): each point's squared distance to its nearest sample
+    ``(N,)``, each sample's to its nearest valid point (``mask``) ``(K,)``, and each point's
+    :func:`_to_sample_planes` distance ``(N,)``."""
+    row, j, (col,) = nearest(P, S, [mask], argmin=True)
+    return row, col, _to_sample_planes(P, j, S, N, spacing)
+
+
+def point_distances(sq: Superquadric, P: jax.Array, mask: jax.Array, key: jax.Array,
+                    n: int) -> tuple[jax.Array, jax.Array]:
+    """``(N,)`` each point of ``P`` ``(N, 3)``'s distance to ``sq``'s surface (any kind and
+    deformation), through ``n`` samples drawn with ``key`` (:func:`_plane_distances`), and ``()``
+    the samples' spacing ``sqrt(area / n)`` (units of ``P``)."""
+    S, N, area = _sample_points_normals(sq, key, n, SCORE_GRID, None)
+    spacing = jnp.sqrt(area / n)
+    return _plane_distances(P, mask, S, N, spacing)[2], spacing
+
+
 #: With ``select="points"``, each point's distance in the selection score is capped at this
 #: fraction of the inliers' RMS radius (:func:`_truncation`), as in MSAC: outliers that the
 #: sparse-point filter keeps (20% around the centre are dense enough) otherwise chose a
@@ -454,8 +474,7 @@ def _scores(P: jax.Array, mask: jax.Array, inliers: jax.Array, S: jax.Array,
     capped), ``normals`` and ``spacing`` of the sample ``S`` needed), from one blocked pass
     over the distances (:func:`nearest`)."""
     if select == "points":
-        row, j, (col,) = nearest(P, S, [mask], argmin=True)
-        d = _to_sample_planes(P, j, S, normals, spacing)
+        row, col, d = _plane_distances(P, mask, S, normals, spacing)
         if cap is not None:
             d = jnp.minimum(d, cap)
         return _symmetric_from(jnp.sqrt(row), col, mask), _mean_over(d, inliers)
@@ -997,15 +1016,11 @@ def _set_aside(points: jax.Array, mask: jax.Array, inl: jax.Array, sq: Superquad
     0) stay for the second pass, and ``()`` whether an inlier of ``inl`` is set aside.
 
     A point is set aside if its distance to the fit ``sq``'s surface (to the tangent plane of its
-    nearest of ``config.n_points`` samples drawn with ``key``, :func:`_to_sample_planes`) exceeds
+    nearest of ``config.n_points`` samples drawn with ``key``, :func:`point_distances`) exceeds
     both ``refit_beyond`` robust standard deviations of the inliers' distances
     (:data:`MEDIAN_TO_SD` times their median) and one sample spacing ``sqrt(area / n)`` (points of
     a clean cloud near sharp edges lie that far from their nearest sample's plane)."""
-    n = config.n_points
-    S, N, area = _sample_points_normals(sq, key, n, SCORE_GRID, None)
-    spacing = jnp.sqrt(area / n)
-    _, j, _ = nearest(points, S, [mask.astype(points.dtype)], argmin=True)
-    d = _to_sample_planes(points, j, S, N, spacing)
+    d, spacing = point_distances(sq, points, mask.astype(points.dtype), key, config.n_points)
     far = d > jnp.maximum(config.refit_beyond * MEDIAN_TO_SD * weighted_median(d, inl), spacing)
     return (~far).astype(points.dtype), jnp.any(far & (inl > 0))
 
