@@ -18,8 +18,9 @@ the centroid of the clean cloud).
 
 Methods: ``ptool`` (``pt.FitConfig()``), ``ptool_partial_view``
 (``pt.PARTIAL_VIEW``: ``pt.FitConfig(cost="radial", extent="radius", select="points", ...)``),
-``ptool_any_view`` (``pt.ANY_VIEW``: the defaults, then ``PARTIAL_VIEW`` for the clouds whose
-fit scores above its sampling floor; each cell also counts the ``refitted`` clouds) and ``scipy_trf`` (one
+``ptool_any_view`` (``pt.ANY_VIEW``: the defaults, then ``PARTIAL_VIEW`` with a second pass
+against outliers and two draws for the clouds whose fit scores above its sampling floor; each cell
+also counts the ``refitted`` clouds) and ``scipy_trf`` (one
 ``scipy.optimize.least_squares(method="trf")`` per cloud on the Solina-Bajcsy cost
 of a plain superellipsoid from a PCA start, see ``_baseline.py``; on the deformed
 sets it is still a plain fit and reported as such).
@@ -368,7 +369,8 @@ def main(argv=None) -> dict:
             "ptool": "pt.FitConfig() (all four sub-fits)",
             "ptool_partial_view": "pt.PARTIAL_VIEW = " + repr(pt.PARTIAL_VIEW),
             "ptool_any_view": "pt.ANY_VIEW: the defaults, then pt.PARTIAL_VIEW with refit_beyond="
-                              f"{pt.ANY_VIEW.then.refit_beyond:g} (a second pass against outliers) for the clouds "
+                              f"{pt.ANY_VIEW.then.refit_beyond:g} (a second pass against outliers) and draws="
+                              f"{pt.ANY_VIEW.then.draws} (the solver run on that many subsets) for the clouds "
                               f"whose default fit scores above {pt.ANY_VIEW.above} times its sampling floor",
             "scipy_trf": "scipy least_squares trf, Solina-Bajcsy cost, plain superellipsoid, PCA start (benchmarks/_baseline.py)",
         },

@@ -145,6 +145,14 @@ class FitConfig(NamedTuple):
       to set aside keeps its first fit (the host wrappers do not refit it). On in
       :data:`ANY_VIEW`'s refit (:data:`REFIT_BEYOND`), off in :data:`PARTIAL_VIEW` (whose
       projection results were measured without it).
+    draws: 1 (default), or how many times the solver runs on each cloud (phase 2 of
+      :func:`fit_points`), each run on another random subset of the points for its LM and
+      coarse stages and with its own surface samples (:func:`_solve_draws`); every run's
+      slots are scored on all the points, and the best of a sub-fit's slots is that sub-fit
+      (as with ``multistart``'s candidates); draw 0 is the one-draw run. A single run's fit
+      depends on which 300 points the LM sees: on :data:`ANY_VIEW`'s refit, 2-8% of tapered
+      partial views failed with one key and not with another. 2 in :data:`ANY_VIEW`'s refit
+      (:data:`REFIT_DRAWS`), 1 elsewhere. ``draws`` times the solver's and the scores' work.
     dtype: solver precision of the host wrappers. float32 measured as accurate as
       float64 on the synthetic benchmark (clouds are centred and scaled to unit size
       first) and 2-2.5x faster; :func:`fit_points` itself runs in its input's dtype.
@@ -167,6 +175,7 @@ class FitConfig(NamedTuple):
     similarity: bool = False
     multistart: bool = False
     refit_beyond: float = 0.0
+    draws: int = 1
 
     def check(self) -> "FitConfig":
         """``self``, or a ValueError naming the bad field (a typo must not silently
@@ -178,6 +187,8 @@ class FitConfig(NamedTuple):
                 raise ValueError(f"FitConfig.{field} must be one of {allowed}, got {getattr(self, field)!r}")
         if not (np.isfinite(self.refit_beyond) and self.refit_beyond >= 0):
             raise ValueError(f"FitConfig.refit_beyond must be 0 (off) or a positive number, got {self.refit_beyond!r}")
+        if not (isinstance(self.draws, (int, np.integer)) and not isinstance(self.draws, bool) and self.draws >= 1):
+            raise ValueError(f"FitConfig.draws must be a whole number of at least 1, got {self.draws!r}")
         bad = [s for s in self.subfits if s not in SUBFITS]
         if bad or "plain" not in self.subfits:
             raise ValueError(f"FitConfig.subfits must include 'plain' and only names of {SUBFITS}, got {self.subfits}")
@@ -262,13 +273,24 @@ def floor_multiple(fit_score, n_points, area, n_samples: int = 1000) -> np.ndarr
 #: 0.98 -> 1.00 and bent partial views 0.84 -> 0.86, none lost.
 REFIT_BEYOND = 5.0
 
+#: :attr:`FitConfig.draws` of :data:`ANY_VIEW`'s refit: its solver runs twice on each cloud it
+#: refits, on two random subsets of the points, and each sub-fit is the better draw's. On
+#: ``benchmarks/fit_accuracy.py``'s clouds (2026-12-25, session 38; docs/RESULTS.md, "Two draws
+#: in ANY_VIEW's refit") tapered partial views 0.94 -> 0.98, tapered noise 0.96 -> 0.98,
+#: superparaboloids with noise 0.96 -> 1.00 and with outliers 0.98 -> 1.00, bent partial views
+#: 0.96 -> 0.94 (all three failures fit the view as well as the true shape); on the fresh draw
+#: (``--seed 1``) partial views 0.92 / 0.86 / 0.90 -> 0.98 / 0.90 / 0.94 (tapered / bent /
+#: superparaboloid) and noisy superparaboloids 0.98 -> 0.94 (closed shapes chosen for bowls).
+#: Refitted clouds cost about twice as much.
+REFIT_DRAWS = 2
+
 
 class Fallback(NamedTuple):
     """Fit every cloud with ``first``, then refit with ``then`` those whose first fit scores
     above ``above`` times its sampling floor (:func:`floor_multiple`), and report the refit.
 
     :data:`ANY_VIEW` (the defaults, then :data:`PARTIAL_VIEW` with its second pass against
-    outliers, :data:`REFIT_BEYOND`) is for clouds that may be full
+    outliers, :data:`REFIT_BEYOND`, and two draws, :data:`REFIT_DRAWS`) is for clouds that may be full
     or partial views, clean or not: a clean full view costs the defaults' time, any other
     cloud both fits'. ``above`` = 1.08 was chosen on ``benchmarks/fit_accuracy.py``'s clouds at
     ``--seed 1`` (2026-12-24; its generated sets, and the shared plain clouds with another key),
@@ -280,7 +302,7 @@ class Fallback(NamedTuple):
     """
 
     first: FitConfig = FitConfig()
-    then: FitConfig = PARTIAL_VIEW._replace(refit_beyond=REFIT_BEYOND)
+    then: FitConfig = PARTIAL_VIEW._replace(refit_beyond=REFIT_BEYOND, draws=REFIT_DRAWS)
     above: float = 1.08
 
     def check(self) -> "Fallback":
@@ -301,7 +323,8 @@ class Fallback(NamedTuple):
 
 
 #: The defaults, and :data:`PARTIAL_VIEW` with a second pass against outliers
-#: (:data:`REFIT_BEYOND`) for the clouds they fit badly (:class:`Fallback`).
+#: (:data:`REFIT_BEYOND`) and two draws (:data:`REFIT_DRAWS`) for the clouds they fit badly
+#: (:class:`Fallback`).
 ANY_VIEW = Fallback()
 
 
@@ -765,11 +788,13 @@ def _candidates(config: FitConfig) -> tuple[int, ...]:
     return (3, 3) if config.multistart and "paraboloid" in config.subfits else ()
 
 
-def _slot_variants(config: FitConfig) -> tuple[str, ...]:
+def _slot_variants(config: FitConfig, all_draws: bool = True) -> tuple[str, ...]:
     """What the SQ in each solver slot is: the 4 sub-fits (order of :data:`SUBFITS`; the last one
-    is the plain fit again when the paraboloid sub-fit is skipped), then :func:`_candidates`."""
+    is the plain fit again when the paraboloid sub-fit is skipped), then :func:`_candidates`;
+    with ``config.draws``, these slots once per draw (:func:`_solve_draws`; ``all_draws=False``:
+    one draw's)."""
     base = SUBFITS[:3] + ("paraboloid" if "paraboloid" in config.subfits else "plain",)
-    return base + tuple(SUBFITS[j] for j in _candidates(config))
+    return (base + tuple(SUBFITS[j] for j in _candidates(config))) * (config.draws if all_draws else 1)
 
 
 def _inliers(points: jax.Array, mask: jax.Array, config: FitConfig) -> jax.Array:
@@ -925,7 +950,7 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
 
     xs = jnp.concatenate([jnp.stack([xe, xt, xb, xp])] + [x for x, _ in extras])
     Rs = jnp.concatenate([jnp.stack([Re, Rt, Rb, Rp])] + [R for _, R in extras])
-    variants = _slot_variants(config)
+    variants = _slot_variants(config, all_draws=False)
     kinds = jnp.array([SUPERPARABOLOID if v == "paraboloid" else SUPERELLIPSOID for v in variants], jnp.int32)
     sqs = jax.vmap(lambda x, R, k: _to_sq(x, R, k, V, mu, L))(xs, Rs, kinds)
     keys = jax.random.split(key, 4)
@@ -934,12 +959,37 @@ def _solve(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig)
     return _Solved(sqs, keys)
 
 
+#: Salt of the draws' keys (:func:`_solve_draws`): ``fold_in(key, DRAW_SALT + d)`` for draw
+#: ``d >= 1``, apart from the other keys derived from a cloud's (0-4 and :func:`_aside_key`'s 1).
+DRAW_SALT = 1000
+
+
+def _solve_draws(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig) -> _Solved:
+    """Phase 2 of :func:`fit_points` with ``config.draws``: :func:`_solve` as it is (one draw),
+    or once per draw, one draw after another (``lax.map``): the first on the points as they are
+    with ``key``, draw ``d >= 1`` on a random order of them (the LM and coarse stages use the
+    first valid rows: another subset) with ``fold_in(key, DRAW_SALT + d)``. The slots of all
+    draws, draw after draw.
+
+    Not ``vmap``-ed over draws: that program hung ``ANY_VIEW``'s refit of tapered partial views
+    three times in three tries when two blocks ran at once (both worker threads waiting on
+    their results at 0% CPU; one worker, or ``lax.map``, finished; 2026-12-25, not understood:
+    an XLA CPU runtime matter, the same program otherwise)."""
+    if config.draws == 1:
+        return _solve(points, inl, key, config)
+    n = points.shape[0]
+    keys = [key] + [jax.random.fold_in(key, DRAW_SALT + d) for d in range(1, config.draws)]
+    perms = jnp.stack([jnp.arange(n)] + [jax.random.permutation(k, n) for k in keys[1:]])
+    out = jax.lax.map(lambda a: _solve(points[a[0]], inl[a[0]], a[1], config), (perms, jnp.stack(keys)))
+    return jax.tree.map(lambda v: v.reshape((-1,) + v.shape[2:]), out)
+
+
 def _select(mask: jax.Array, sqs: Superquadric, scores: jax.Array, inlier_scores: jax.Array,
             config: FitConfig) -> FitResult:
     """Phase 4 of :func:`fit_points`: choose the sub-fit from the scores of phase 3 (:func:`_score`)."""
     cands = _candidates(config)
-    if cands:  # multistart's candidates: the best of a sub-fit's slots is that sub-fit
-        slot_of = (0, 1, 2, 3) + cands
+    if cands or config.draws > 1:  # candidates and draws: the best of a sub-fit's slots is that sub-fit
+        slot_of = ((0, 1, 2, 3) + cands) * config.draws
         slots = [np.array([i for i, s in enumerate(slot_of) if s == j]) for j in range(4)]
         pick = jnp.stack([jnp.asarray(i)[jnp.argmin(inlier_scores[i])] for i in slots])
         sqs, scores, inlier_scores = jax.tree.map(lambda v: v[pick], sqs), scores[pick], inlier_scores[pick]
@@ -1032,7 +1082,7 @@ def _aside_key(key: jax.Array) -> jax.Array:
 
 def _fit_inliers(points: jax.Array, mask: jax.Array, inl: jax.Array, key: jax.Array, config: FitConfig) -> FitResult:
     """Phases 2-4 of :func:`fit_points` on the inliers ``inl`` ``(N,)``."""
-    solved = _solve(points, inl, key, config)
+    solved = _solve_draws(points, inl, key, config)
     scores, inlier_scores = _score(points, mask, inl, _samples(solved, config), config)
     return _select(mask, solved.sqs, scores, inlier_scores, config)
 
@@ -1102,7 +1152,7 @@ def _fit_batch_program(points: jax.Array, mask: jax.Array, keys: jax.Array, keep
     inl = jax.lax.map(lambda a: _inliers(a[0], a[1], config), (points, mask))
     if config.refit_beyond:
         inl = inl * keep
-    solved = jax.vmap(lambda p, w, k: _solve(p, w, k, config))(points, inl, keys)
+    solved = jax.vmap(lambda p, w, k: _solve_draws(p, w, k, config))(points, inl, keys)
     samples = jax.vmap(lambda s: _samples(s, config))(solved)
     scores, inlier_scores = jax.lax.map(lambda a: _score(*a, config), (points, mask, inl, samples))
     return jax.vmap(lambda w, s, sc, isc: _select(w, s, sc, isc, config))(mask, solved.sqs, scores, inlier_scores)

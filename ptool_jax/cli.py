@@ -279,7 +279,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     print(_fit_summary(clouds, recs, elapsed, args.example), flush=True)
     if args.any_view:
         print(f"--any-view: {int(refitted.sum())} of {len(recs)} refitted with --partial-view's settings "
-              f"and a second pass against outliers "
+              f", two draws and a second pass against outliers "
               f"(fit score above {config.above:g} x its sampling floor)", flush=True)
 
     if args.json:
@@ -507,9 +507,10 @@ def _build_parser() -> _Parser:
                       help="the cloud shows one side of a whole shape (a single depth image): let the fit extend "
                            "beyond the points (ptool_jax.PARTIAL_VIEW)")
     view.add_argument("--any-view", action="store_true",
-                      help="full or partial views, clean or not: fit with the defaults, and refit with --partial-view's "
-                           "settings the clouds whose fit scores above 1.08 times its sampling floor, what an exact fit to a "
-                           "clean full view scores, fitting a cloud again without the points far from its refit "
+                      help="full or partial views, clean or not: fit with the defaults, and refit with "
+                           "--partial-view's settings the clouds whose fit scores above 1.08 times its sampling "
+                           "floor, what an exact fit to a clean full view scores, the better of two runs on other "
+                           "subsets of the points, fitting a cloud again without the points far from its refit "
                            "(ptool_jax.ANY_VIEW)")
     f.set_defaults(func=_cmd_fit)
 

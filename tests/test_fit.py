@@ -428,10 +428,33 @@ def test_bend_starts_turn_the_bending_plane_and_keep_it_for_the_cross_section_fl
 @pytest.mark.parametrize("field,value", [("cost", "Solina"), ("paraboloid_distance", "radial"), ("extent", "box"),
                                          ("select", "one-sided"),
                                          ("subfits", ("tapered",)), ("subfits", ("plain", "cone")),
-                                         ("refit_beyond", -1.0), ("refit_beyond", float("nan"))])
+                                         ("refit_beyond", -1.0), ("refit_beyond", float("nan")),
+                                         ("draws", 0), ("draws", 1.5), ("draws", True)])
 def test_bad_fit_config_is_a_clear_error(field, value):
     with pytest.raises(ValueError, match=field):
         pt.fit_superquadrics([np.random.default_rng(0).normal(size=(100, 3))], 0, pt.FitConfig(**{field: value}))
+
+
+def test_draws_give_each_sub_fit_its_best_slot_over_all_draws():
+    """FitConfig.draws: the solver's slots (4 sub-fits, then multistart's candidates) come once
+    per draw, and each sub-fit is its slot with the lowest score on the inliers over all draws
+    and candidates; the sub-fit chosen among them, and the scores reported, follow from those."""
+    config = pt.PARTIAL_VIEW._replace(draws=3)
+    per_draw = len(F._slot_variants(config, all_draws=False))
+    assert per_draw == 6 and F._slot_variants(config) == F._slot_variants(config, all_draws=False) * 3
+    n = 3 * per_draw
+    rng = np.random.default_rng(4)
+    sqs = jax.tree.map(lambda *v: jnp.stack(v), *[pt.Superquadric.create(scale=(i, i, i), shape=(1.0, 1.0))
+                                                   for i in range(1, n + 1)])  # slot i: scale i + 1
+    inlier, score = rng.uniform(1, 2, n), rng.uniform(1, 2, n)
+    out = F._select(jnp.ones(100), sqs, jnp.asarray(score), jnp.asarray(inlier), config)
+    sub_of = np.tile([0, 1, 2, 3, 3, 3], 3)  # multistart's two candidates are superparaboloids
+    best = [np.flatnonzero(sub_of == j)[np.argmin(inlier[sub_of == j])] for j in range(4)]
+    np.testing.assert_array_equal(np.asarray(out.sub_sqs.scale[:, 0]), np.asarray(best) + 1.0)
+    np.testing.assert_array_equal(np.asarray(out.sub_scores), score[best])
+    one = F._select(jnp.ones(100), jax.tree.map(lambda v: v[np.asarray(best)], sqs), jnp.asarray(score[best]),
+                    jnp.asarray(inlier[best]), pt.PARTIAL_VIEW._replace(multistart=False))
+    assert int(out.subfit) == int(one.subfit) and float(out.fit_score) == float(one.fit_score)
 
 
 @pytest.mark.parametrize("e2", [0.1, 0.3, 1.7])
@@ -550,8 +573,8 @@ def test_second_pass_sets_aside_a_dense_cluster_off_the_surface_and_neither_surf
 
 
 def test_second_pass_recovers_shapes_a_dense_lump_of_outliers_pulled_away():
-    """ANY_VIEW's refit (PARTIAL_VIEW and refit_beyond): 150 points in a tight lump (sd 3% of the
-    largest scale) 0.4 of it off each bowl's surface pass the sparse-point filter and pull
+    """PARTIAL_VIEW and refit_beyond (ANY_VIEW's refit with one draw, as measured): 150 points in
+    a tight lump (sd 3% of the largest scale) 0.4 of it off each bowl's surface pass the sparse-point filter and pull
     PARTIAL_VIEW's fit (2 of these 12 recovered, measured); fitted again without the points far
     from that fit, 9 are; no fit that was right turns wrong, and a cloud with nothing to set aside
     keeps its fit exactly."""
@@ -565,9 +588,23 @@ def test_second_pass_recovers_shapes_a_dense_lump_of_outliers_pulled_away():
         clouds.append(np.concatenate([c, lump]))
     clean = _clouds(sqs[:1])
     first = pt.fit_superquadrics(clouds + clean, 0, pt.PARTIAL_VIEW)
-    second = pt.fit_superquadrics(clouds + clean, 0, pt.ANY_VIEW.then)
+    second = pt.fit_superquadrics(clouds + clean, 0, pt.ANY_VIEW.then._replace(draws=1))
     e0, e1 = _errors(sqs, first)[:12], _errors(sqs, second)[:12]
     assert np.sum(e1 < 0.02) >= 8 and np.sum(e0 < 0.02) <= 4, (np.round(e0, 3), np.round(e1, 3))
     assert np.all(e1[e0 < 0.02] < 0.02)
     for a, b in zip(jax.tree.leaves(first), jax.tree.leaves(second)):
         np.testing.assert_array_equal(np.asarray(a)[12], np.asarray(b)[12])
+
+
+def test_two_draws_recover_partial_views_that_one_draw_misses():
+    """FitConfig.draws (2 in ANY_VIEW's refit): a fit depends on which points its LM sees, and the
+    best of two draws by the inlier score recovered 163 of 168 tapered 60% views (14 sets of 12)
+    where one draw recovered 158, losing none (measured); in this set one draw misses 2 of the 12
+    and two draws none. Draw 0 is the one-draw run, so what one draw recovers stays recovered."""
+    rng = np.random.default_rng(6)
+    sqs = [random_sq(rng, "tapered") for _ in range(12)]
+    clouds = [_partial(c, rng) for c in _clouds(sqs)]
+    assert pt.ANY_VIEW.then.draws == 2
+    one = _errors(sqs, pt.fit_superquadrics(clouds, 0, pt.ANY_VIEW.then._replace(draws=1))) < 0.02
+    two = _errors(sqs, pt.fit_superquadrics(clouds, 0, pt.ANY_VIEW.then)) < 0.02
+    assert np.all(two[one]) and two.sum() >= one.sum() + 2, (one, two)
