@@ -600,7 +600,8 @@ def test_two_draws_recover_partial_views_that_one_draw_misses():
     """FitConfig.draws (2 in ANY_VIEW's refit): a fit depends on which points its LM sees, and the
     best of two draws by the inlier score recovered 163 of 168 tapered 60% views (14 sets of 12)
     where one draw recovered 158, losing none (measured); in this set one draw misses 2 of the 12
-    and two draws none. Draw 0 is the one-draw run, so what one draw recovers stays recovered."""
+    and two draws none. Draw 0 is the one-draw run, but the better draw by the inlier score need
+    not be the better by the truth, so keeping one draw's recoveries is measured here, not given."""
     rng = np.random.default_rng(6)
     sqs = [random_sq(rng, "tapered") for _ in range(12)]
     clouds = [_partial(c, rng) for c in _clouds(sqs)]
