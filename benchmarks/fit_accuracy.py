@@ -60,6 +60,7 @@ import argparse  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
+from functools import lru_cache  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import jax  # noqa: E402
@@ -179,11 +180,18 @@ def point_distances(sq: pt.Superquadric, cloud: np.ndarray, key: int = 1, cap: f
     deformation): to the tangent plane of its nearest surface sample (``FitConfig().n_points``
     samples drawn with ``key``, ``ptool_jax._fit.point_distances``), capped at ``cap`` (m; None: not
     capped), metres. The per-point terms of the ``select="points"`` score (``_fit._scores``)."""
+    P = np.asarray(cloud)
+    d = np.asarray(_point_distances_jit()(sq, P, np.ones(len(P)), jax.random.key(key)))
+    return d if cap is None else np.minimum(d, cap)
+
+
+@lru_cache(maxsize=None)
+def _point_distances_jit():
+    """``ptool_jax._fit.point_distances``' distances, jit-compiled (a few per cloud size: eager,
+    the benchmarks that score many clouds spent most of their time there)."""
     from ptool_jax import _fit
 
-    P = np.asarray(cloud)
-    d = np.asarray(_fit.point_distances(sq, P, np.ones(len(P)), jax.random.key(key), _fit.FitConfig().n_points)[0])
-    return d if cap is None else np.minimum(d, cap)
+    return jax.jit(lambda sq, P, mask, key: _fit.point_distances(sq, P, mask, key, _fit.FitConfig().n_points)[0])
 
 
 def view_distance(sq: pt.Superquadric, cloud: np.ndarray) -> float:

@@ -75,6 +75,17 @@ SCORE_GRID = (24, 48)
 COARSE_SCORE_GRID = (16, 32)
 #: A more complex sub-fit is chosen only if its score beats a simpler one's by more than this fraction.
 SIMPLER_WITHIN = 0.01
+#: With ``select="points"`` (:func:`_select`), the sub-fits whose ``D(P,S)`` is within
+#: ``POINTS_WITHIN`` of the lowest fit the points equally well, and one of them replaces the
+#: lowest only if it leaves at least ``SURFACE_MARGIN`` less surface away from the points (its
+#: ``D(P,S) + D(S,P)`` that much lower). On ``ANY_VIEW``'s refitted clouds of
+#: ``benchmarks/fit_accuracy.py`` (2026-12-25), a closed superellipsoid through a noisy bowl's
+#: points came within 1.3% of the bowl's ``D(P,S)``, the bowl's ``D(P,S) + D(S,P)`` 0.09-0.32 of
+#: its, while between sub-fits that both fit the shape the ratio was 0.96-1.0: 1% and the lowest
+#: ``D(P,S) + D(S,P)`` among the near ones (the rule before) lost such bowls, 3% without the
+#: margin a noisy tapered shape (docs/RESULTS.md).
+POINTS_WITHIN = 0.03
+SURFACE_MARGIN = 0.25
 
 _NPAR = 14  # solver parameters (layout: :mod:`._residuals`; normalised PCA frame)
 
@@ -116,8 +127,10 @@ class FitConfig(NamedTuple):
       does not penalise surface where the cloud has no points (a partial view's hidden
       side); among the sub-fits it is measured to the tangent planes of the samples
       (:func:`_to_sample_planes`), as the nearest-sample distance's floor hid the exact fit,
-      and each point's distance is capped (:data:`SELECT_TRUNCATION`) against outliers.
-      The reported ``fit_score`` is ``D(P,S) + D(S,P)`` either way.
+      and each point's distance is capped (:data:`SELECT_TRUNCATION`) against outliers;
+      of sub-fits within :data:`POINTS_WITHIN` of the lowest, one with far less surface away
+      from the points (:data:`SURFACE_MARGIN`) is chosen. The reported ``fit_score`` is
+      ``D(P,S) + D(S,P)`` either way.
     subfits: which of :data:`SUBFITS` to run and choose from (the others are skipped
       and reported with score inf); the plain fit always runs, as the others start from it.
     similarity: the plain fit's fine stage also starts from the chosen coarse start's
@@ -997,18 +1010,20 @@ def _select(mask: jax.Array, sqs: Superquadric, scores: jax.Array, inlier_scores
     # choose by the score on the filtered points (robust to isolated outliers), report the paper's
     allowed = jnp.array([use[name] for name in SUBFITS])
     cand = jnp.where(allowed, inlier_scores, jnp.inf)
-    # the sub-fits within SIMPLER_WITHIN of the best: smaller differences are sampling noise
-    # of the score, not a better shape; the simplest of them (order of SUBFITS) is chosen
-    near = cand <= (1.0 + SIMPLER_WITHIN) * jnp.min(cand)
     scores = jnp.where(allowed, scores, jnp.inf)
     if config.select == "points":
         # D(P,S) to the sample planes has no sampling floor, so near-ties are real: a closed
         # superellipsoid through a noisy bowl's points fits them as well as the open
-        # superparaboloid. Among them, the least surface away from the points (the lower
-        # D(P,S) + D(S,P)) wins; the simplest one lost noisy paraboloids (0.80 -> 0.70, measured)
-        best = jnp.argmin(jnp.where(near, scores, jnp.inf))
+        # superparaboloid. The one with far less surface away from the points (D(P,S) + D(S,P)
+        # lower by SURFACE_MARGIN) wins; the simplest one lost noisy paraboloids (0.80 -> 0.70)
+        lowest = jnp.argmin(cand)
+        near = cand <= (1.0 + POINTS_WITHIN) * cand[lowest]
+        least = jnp.argmin(jnp.where(near, scores, jnp.inf))
+        best = jnp.where(scores[least] < (1.0 - SURFACE_MARGIN) * scores[lowest], least, lowest)
     else:
-        best = jnp.argmax(near)
+        # the sub-fits within SIMPLER_WITHIN of the best: smaller differences are sampling noise
+        # of the score, not a better shape; the simplest of them (order of SUBFITS) is chosen
+        best = jnp.argmax(cand <= (1.0 + SIMPLER_WITHIN) * jnp.min(cand))
     sq = jax.tree.map(lambda v: v[best], sqs)
     return FitResult(sq, scores[best], sqs, scores, best, jnp.sum(mask > 0).astype(jnp.int32))
 

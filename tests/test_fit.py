@@ -457,6 +457,41 @@ def test_draws_give_each_sub_fit_its_best_slot_over_all_draws():
     assert int(out.subfit) == int(one.subfit) and float(out.fit_score) == float(one.fit_score)
 
 
+@pytest.mark.parametrize("inlier,score,chosen", [
+    ((1.0, 1.02, 1.1, 1.025), (1.0, 0.9, 0.1, 0.5), 3),  # 3 fits the points as well, far less surface away
+    ((1.0, 1.02, 1.1, 1.01), (1.0, 0.9, 0.1, 0.8), 0),  # less surface away, but not by SURFACE_MARGIN
+    ((1.0, 1.02, 1.1, 1.04), (1.0, 0.9, 0.1, 0.1), 0),  # far less surface, but the points fitted worse
+    ((1.01, 1.02, 1.0, 1.5), (0.9, 1.0, 1.0, 0.1), 2),  # near-ties keep the lowest D(P,S), not the simplest
+])
+def test_points_select_takes_far_less_surface_among_equal_fits_of_the_points(inlier, score, chosen):
+    """select="points": the sub-fit with the lowest D(P,S) on the inliers, unless one within
+    POINTS_WITHIN of it has a D(P,S) + D(S,P) lower by SURFACE_MARGIN (a closed shape through a
+    noisy bowl's points fits them as well as the bowl, with a lid far from every point)."""
+    assert (F.POINTS_WITHIN, F.SURFACE_MARGIN) == (0.03, 0.25)  # the cases above sit on either side
+    sqs = jax.tree.map(lambda *v: jnp.stack(v), *[pt.Superquadric.create(scale=(i, i, i), shape=(1.0, 1.0))
+                                                   for i in range(1, 5)])
+    config = pt.PARTIAL_VIEW._replace(multistart=False)
+    out = F._select(jnp.ones(100), sqs, jnp.asarray(score), jnp.asarray(inlier), config)
+    assert int(out.subfit) == chosen and float(out.sq.scale[0]) == chosen + 1.0
+    assert float(out.fit_score) == score[chosen]
+
+
+def test_noisy_bowls_are_not_taken_for_closed_shapes_through_their_points():
+    """A closed superellipsoid through a noisy bowl's points can fit them a little better than
+    the bowl (D(P,S) lower by 0.2-1.3% on fit_accuracy's clouds), with a lid far from every point.
+    ANY_VIEW's refit (select="points") takes the bowl when its D(P,S) is within POINTS_WITHIN and
+    its D(P,S) + D(S,P) at least SURFACE_MARGIN lower (68-91% lower there): in 16 sets of 12 bowls
+    with noise of +-5% of a1 (this recipe, rng seeds 0-15) the rule before (D(P,S) within 1%, then
+    the lowest D(P,S) + D(S,P)) recovered 186 and this one 188, losing none; here (seed 14) 11 and
+    12 (measured)."""
+    rng = np.random.default_rng(14)
+    sqs = [random_sq(rng, "paraboloid") for _ in range(12)]
+    clouds = [c + 0.05 * float(sq.scale[0]) * rng.uniform(-1, 1, c.shape) for c, sq in zip(_clouds(sqs), sqs)]
+    fits = pt.fit_superquadrics(clouds, 0, pt.ANY_VIEW.then)
+    err = _errors(sqs, fits)
+    assert np.all(err < 0.02) and np.all(np.asarray(fits.subfit) == 3), (np.sort(err), fits.subfit)
+
+
 @pytest.mark.parametrize("e2", [0.1, 0.3, 1.7])
 def test_e2_dual_start_is_the_similar_shape_of_the_other_basin(e2):
     """The similarity start of FitConfig.similarity: e2 -> 2 - e2 turned 45 degrees about z
