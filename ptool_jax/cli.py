@@ -278,8 +278,8 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     _print_fits(clouds, recs)
     print(_fit_summary(clouds, recs, elapsed, args.example), flush=True)
     if args.any_view:
-        print(f"--any-view: {int(refitted.sum())} of {len(recs)} refitted with --partial-view's settings "
-              f", two draws and a second pass against outliers "
+        print(f"--any-view: {int(refitted.sum())} of {len(recs)} refitted with --partial-view's settings, "
+              f"{config.then.draws} draws and a second pass against outliers "
               f"(fit score above {config.above:g} x its sampling floor)", flush=True)
 
     if args.json:
