@@ -801,13 +801,18 @@ def _candidates(config: FitConfig) -> tuple[int, ...]:
     return (3, 3) if config.multistart and "paraboloid" in config.subfits else ()
 
 
+def _slot_subfits(config: FitConfig, all_draws: bool = True) -> tuple[int, ...]:
+    """The sub-fit (index into :data:`SUBFITS`) whose candidate each solver slot holds: the 4
+    sub-fits, then :func:`_candidates`; with ``config.draws``, these slots once per draw
+    (:func:`_solve_draws`; ``all_draws=False``: one draw's)."""
+    return ((0, 1, 2, 3) + _candidates(config)) * (config.draws if all_draws else 1)
+
+
 def _slot_variants(config: FitConfig, all_draws: bool = True) -> tuple[str, ...]:
-    """What the SQ in each solver slot is: the 4 sub-fits (order of :data:`SUBFITS`; the last one
-    is the plain fit again when the paraboloid sub-fit is skipped), then :func:`_candidates`;
-    with ``config.draws``, these slots once per draw (:func:`_solve_draws`; ``all_draws=False``:
-    one draw's)."""
-    base = SUBFITS[:3] + ("paraboloid" if "paraboloid" in config.subfits else "plain",)
-    return (base + tuple(SUBFITS[j] for j in _candidates(config))) * (config.draws if all_draws else 1)
+    """What the SQ in each solver slot is (:func:`_slot_subfits`, by name; slot 3 is the plain
+    fit again when the paraboloid sub-fit is skipped)."""
+    names = SUBFITS[:3] + ("paraboloid" if "paraboloid" in config.subfits else "plain",)
+    return tuple(names[j] for j in _slot_subfits(config, all_draws))
 
 
 def _inliers(points: jax.Array, mask: jax.Array, config: FitConfig) -> jax.Array:
@@ -1000,9 +1005,8 @@ def _solve_draws(points: jax.Array, inl: jax.Array, key: jax.Array, config: FitC
 def _select(mask: jax.Array, sqs: Superquadric, scores: jax.Array, inlier_scores: jax.Array,
             config: FitConfig) -> FitResult:
     """Phase 4 of :func:`fit_points`: choose the sub-fit from the scores of phase 3 (:func:`_score`)."""
-    cands = _candidates(config)
-    if cands or config.draws > 1:  # candidates and draws: the best of a sub-fit's slots is that sub-fit
-        slot_of = ((0, 1, 2, 3) + cands) * config.draws
+    slot_of = _slot_subfits(config)
+    if len(slot_of) > 4:  # candidates and draws: the best of a sub-fit's slots is that sub-fit
         slots = [np.array([i for i, s in enumerate(slot_of) if s == j]) for j in range(4)]
         pick = jnp.stack([jnp.asarray(i)[jnp.argmin(inlier_scores[i])] for i in slots])
         sqs, scores, inlier_scores = jax.tree.map(lambda v: v[pick], sqs), scores[pick], inlier_scores[pick]
