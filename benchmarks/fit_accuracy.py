@@ -218,6 +218,11 @@ def ratio(gt: pt.Superquadric, fit: pt.Superquadric) -> float:
     return r if np.isfinite(r) else float("inf")
 
 
+def fit_ratios(gts: list, sqs: pt.Superquadric) -> list[float]:
+    """:func:`ratio` of each batched fit of ``sqs`` (leading axis = clouds) against ``gts``."""
+    return [ratio(g, jax.tree.map(lambda v, i=i: v[i], sqs)) for i, g in enumerate(gts)]
+
+
 def stats(ratios, ms) -> dict:
     r = np.asarray(ratios, np.float64)
     fin = r[np.isfinite(r)]
@@ -249,7 +254,7 @@ def run_ptool(name, cfg, sets, per_cloud, seed) -> tuple[dict, dict]:
             if "compile_s" not in timing:
                 timing.update(first_call_s=warm, first_call_clouds=len(cl), compile_s=warm - wall,
                               note="compile_s = first (warm-up) call minus the timed second call on the same clouds")
-            r = [ratio(gts[i], jax.tree.map(lambda v, i=i: v[i], res.sq)) for i in range(len(cl))]
+            r = fit_ratios(gts, res.sq)
             st = stats(r, 1000.0 * wall / len(cl))
             st["wall_s"] = wall
             sub = np.asarray(res.subfit)

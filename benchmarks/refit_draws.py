@@ -51,7 +51,7 @@ def run_cell(gts: list, clouds: list, key: jax.Array, cfg: pt.Fallback) -> dict:
     t0 = time.perf_counter()
     res = jax.block_until_ready(pt.fit_superquadrics(clouds, key, cfg))
     wall = time.perf_counter() - t0
-    r = [fa.ratio(gts[i], jax.tree.map(lambda v, i=i: v[i], res.sq)) for i in range(len(gts))]
+    r = fa.fit_ratios(gts, res.sq)
     return {"success": float(np.mean(np.array(r) < fa.SUCCESS)), "ms_per_fit": 1000.0 * wall / len(gts),
             "ratios": [round(x, 5) for x in r]}
 
